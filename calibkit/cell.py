@@ -551,6 +551,23 @@ class Cell:
         ups.update({u: self.read_result(u) for u in pre.optional if self.has_result(u)})
         return {u: ups[u] for u in STEPS if u in ups}
 
+    def inputs_fingerprint(self, step: str) -> str:
+        """sha256 of what ``step`` would be computed from now: the result.json of each of its
+        prerequisites that is present (the sha256 a new result would record as its upstream)
+        and the robot model.
+
+        It changes exactly when a result of ``step`` written now would differ in provenance
+        from one written earlier (re-collected data, re-mastering, another model), so
+        sign-offs made against the old inputs (checklist ticks) can be recognised as such.
+        The step's own raw files are not part of it: they are produced by the step itself.
+        """
+        _check_step(step)
+        pre = PREREQUISITES[step]
+        ups = {u: self._result_sha(u) for u in pre.required + pre.optional}
+        blob = json.dumps({"upstream": {u: s for u, s in sorted(ups.items()) if s is not None},
+                           "model": self.model_sha256()}, sort_keys=True).encode()
+        return sha256_bytes(blob)
+
     def write_result(self, step: str, summary: Mapping, data: Mapping | None = None,
                      arrays: Mapping[str, Any] | None = None, inputs: Iterable[str] = (),
                      upstream=None, parameters: Mapping | None = None) -> Path:

@@ -13,7 +13,11 @@ At the end of the notebook the result is written through an Accept gate
 (:meth:`Checklist.accept`): its button stays disabled until every item is ticked and every
 one of the step's own verdicts is true; clicking it runs the callback that writes the result.
 The ticks, their notes and the acceptance are kept in ``steps/<step>/checklist.json`` (written
-atomically), so reopening the notebook shows them again.
+atomically), so reopening the notebook shows them again. Each manual tick records the fingerprint
+of the step's inputs it was made against (:meth:`calibkit.cell.Cell.inputs_fingerprint`: the
+upstream results and the robot model). When the inputs change — 03 re-collected, so 04 now sees
+other data — the old tick no longer counts: it is shown as "ticked for earlier data — re-confirm"
+(state ``↻``) and Accept stays disabled until the engineer ticks it again.
 
 Headless runs (the executed-notebook tests, ``make demo``, ``calibkit run``) have nobody to
 tick or click: when ``$CALIBKIT_AUTO_ACCEPT`` is ``"1"`` — or, if it is unset, when
@@ -35,6 +39,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -315,6 +320,7 @@ class Checklist:
         self.facts: dict = {}
         self.path = cell.step_dir(step) / "checklist.json"
         self.state = self._load()
+        self._fp_cache: tuple | None = None
         self._gates: list[Gate] = []
         self._auto: dict[str, tuple[bool | None, str]] = {}
         w = _widgets()
@@ -324,7 +330,7 @@ class Checklist:
                              layout=w.Layout(width="auto"), disabled=not it.manual,
                              tooltip=it.why)
             if it.manual:
-                box.value = bool(self.state["items"].get(it.key, {}).get("ticked"))
+                box.value = self.is_ticked(it.key)  # a tick for earlier data shows unticked
                 box.observe(lambda ch, key=it.key: self._on_tick(key, ch["new"]), names="value")
             self._boxes[it.key] = box
         self._notes = {it.key: w.HTML() for it in self.items}
@@ -357,11 +363,45 @@ class Checklist:
     def _save(self) -> None:
         atomic_write_json(self.path, self.state)
 
+    def _stat_key(self) -> tuple:
+        """What the inputs fingerprint depends on, cheaply (os.stat, no hashing)."""
+        from calibkit.cell import PREREQUISITES
+
+        pre = PREREQUISITES.get(self.step)
+        paths = [self.cell.path / "cell.yaml"]
+        if pre is not None:
+            paths += [self.cell.path / "steps" / u / "result.json"
+                      for u in pre.required + pre.optional]
+        src = self.cell.model_source()
+        if src != self.cell.robot["source"]:
+            paths.append(Path(src))
+        key = []
+        for p in paths:
+            try:
+                st = p.stat()
+                key.append((str(p), st.st_mtime_ns, st.st_size, st.st_ino))
+            except OSError:
+                key.append((str(p), None))
+        return tuple(key)
+
+    @property
+    def inputs_fingerprint(self) -> str | None:
+        """The step's current inputs fingerprint (:meth:`calibkit.cell.Cell.inputs_fingerprint`),
+        recomputed only when an input file changed; None for a step the cell does not know
+        (a test checklist)."""
+        from calibkit.cell import PREREQUISITES
+
+        if self.step not in PREREQUISITES:
+            return None
+        key = self._stat_key()
+        if self._fp_cache is None or self._fp_cache[0] != key:
+            self._fp_cache = (key, self.cell.inputs_fingerprint(self.step))
+        return self._fp_cache[1]
+
     def _on_tick(self, key: str, value: bool) -> None:
-        rec = self.state["items"].get(key, {})
-        if bool(rec.get("ticked")) != bool(value):
+        if self.is_ticked(key) != bool(value):
             self.state["items"][key] = {"ticked": bool(value), "by": "engineer", "note": "",
-                                        "time": _now()}
+                                        "time": _now(), "inputs": self.inputs_fingerprint}
             self._save()
         self._refresh()
 
@@ -372,7 +412,8 @@ class Checklist:
             raise CalibkitError(f"{item.text!r} is automatic: it is computed, not ticked.",
                                 where=f"{self.step} checklist", fix="hand the facts over "
                                 "with checklist.update(...).")
-        self.state["items"][key] = {"ticked": bool(value), "by": by, "note": note, "time": _now()}
+        self.state["items"][key] = {"ticked": bool(value), "by": by, "note": note, "time": _now(),
+                                    "inputs": self.inputs_fingerprint}
         self._save()
         box = self._boxes[key]
         if box.value != bool(value):
@@ -407,14 +448,24 @@ class Checklist:
         return self
 
     def is_ticked(self, key: str) -> bool:
-        """True when the item is ticked (manual) or computed true (automatic)."""
+        """True when the item is ticked against the step's current inputs (manual) or
+        computed true (automatic). A tick made for earlier inputs is not."""
         it = self._item(key)
         if it.manual:
-            return bool(self.state["items"].get(key, {}).get("ticked"))
+            rec = self.state["items"].get(key, {})
+            return bool(rec.get("ticked")) and rec.get("inputs") == self.inputs_fingerprint
         return self._auto.get(key, (None, ""))[0] is True
 
+    def ticked_for_earlier_data(self, key: str) -> bool:
+        """True when a manual item was ticked, but against inputs that have changed since
+        (or before fingerprints were recorded): it must be re-confirmed."""
+        it = self._item(key)
+        rec = self.state["items"].get(key, {})
+        return (it.manual and bool(rec.get("ticked"))
+                and rec.get("inputs") != self.inputs_fingerprint)
+
     def missing(self) -> list[str]:
-        """Texts of the items not ticked yet."""
+        """Texts of the items not ticked yet (including ticks for earlier data)."""
         return [it.text for it in self.items if not self.is_ticked(it.key)]
 
     @property
@@ -422,11 +473,17 @@ class Checklist:
         return not self.missing()
 
     def rows(self) -> list[dict]:
-        """One dict per item: ``key``, ``text``, ``kind``, ``state`` (✔ / ✘ / pending), ``note``."""
+        """One dict per item: ``key``, ``text``, ``kind``, ``state`` (✔ / ✘ / pending, or ↻
+        for a manual tick made for earlier data), ``note``."""
         out = []
         for it in self.items:
             rec = self.state["items"].get(it.key, {})
-            if it.manual:
+            if it.manual and self.ticked_for_earlier_data(it.key):
+                state = "↻"
+                was = f"{rec.get('by', '?')} {rec.get('time') or ''}".strip()
+                note = (f"ticked for earlier data — re-confirm (was ticked by {was}"
+                        + (f": {rec['note']}" if rec.get("note") else "") + ")")
+            elif it.manual:
                 state = "✔" if rec.get("ticked") else "✘"
                 note = rec.get("note") or ("" if rec.get("ticked") else "to tick")
             else:
@@ -440,7 +497,7 @@ class Checklist:
         for r in self.rows():
             if r["kind"] == "automatic":
                 self._boxes[r["key"]].value = r["state"] == "✔"
-            colour = {"✔": "green", "✘": "#b00", "pending": "#888"}[r["state"]]
+            colour = {"✔": "green", "✘": "#b00", "pending": "#888", "↻": "#c60"}[r["state"]]
             self._notes[r["key"]].value = (f"<span style='color:{colour}'>"
                                            f"{html.escape(r['note'])}</span>")
         for g in self._gates:
@@ -487,7 +544,7 @@ class Checklist:
 
     def _record_acceptance(self, verdicts: dict) -> None:
         self.state["accepted"] = {"time": _now(), "headless": self.auto_accept,
-                                  "verdicts": verdicts,
+                                  "verdicts": verdicts, "inputs": self.inputs_fingerprint,
                                   "items": {r["key"]: r["state"] == "✔" for r in self.rows()}}
         self._save()
 
@@ -541,7 +598,10 @@ class Gate:
 
     def blockers(self) -> list[str]:
         """Why the gate is closed: unticked items and failing verdicts."""
-        out = [f"not ticked: {t}" for t in self.checklist.missing()]
+        cl = self.checklist
+        out = [(f"ticked for earlier data, re-confirm: {it.text}"
+                if cl.ticked_for_earlier_data(it.key) else f"not ticked: {it.text}")
+               for it in cl.items if not cl.is_ticked(it.key)]
         out += [f"verdict failed: {k}" for k, v in self.verdicts.items() if not v]
         return out
 
@@ -658,13 +718,17 @@ class Dashboard:
             accepted = None
             if cl.exists():
                 try:
-                    accepted = bool(json.loads(cl.read_bytes()).get("accepted"))
-                except (ValueError, UnicodeDecodeError):
+                    acc = json.loads(cl.read_bytes()).get("accepted")
+                    accepted = bool(acc)
+                    if acc and acc.get("inputs") != cell.inputs_fingerprint(s.step):
+                        accepted = "earlier"  # signed off against inputs that changed since
+                except (ValueError, UnicodeDecodeError, AttributeError):
                     accepted = None
             self.rows.append({"step": s.step, "title": STEP_TITLES.get(s.step, ""),
                               "state": s.state, "headline": ", ".join(heads),
                               "verdicts": ", ".join(verdicts),
-                              "checklist": {True: "accepted", False: "open", None: ""}[accepted],
+                              "checklist": {True: "accepted", False: "open", None: "",
+                                            "earlier": "accepted for earlier data"}[accepted],
                               "reason": s.reason or "", "notebook": s.notebook})
         self.next_action = cell.next_action()
         w = _widgets()

@@ -231,3 +231,62 @@ def test_handeye_rotation_diversity_item_follows_the_diagnostics(tmp_path):
     ck.update(motion_diagnostics=handeye.diagnose_motions(m.fk(one_axis)))
     assert not ck.is_ticked("rotation_diversity")
     assert "Poses rotate about several well-separated axes (≥ 30°)" in ck.missing()
+
+
+def test_ticks_for_earlier_inputs_must_be_reconfirmed(cell):
+    """Tick and accept 04; re-collect 03: on reopening, the old ticks show as 'ticked for
+    earlier data', Accept is disabled; re-ticking enables it. Headless re-ticks by itself."""
+    cell.write_result("03_collect", {"n_train": 40})
+    cl = ui.Checklist(cell, "04_identify", items=ui.STEP_CHECKLISTS["04_identify"][2:])
+    cl.tick("parameters_plausible", note="checked by JD")
+    write, calls = _writer(cell, "04_identify")
+    gate = cl.accept(write, verdicts={"meets goal": True})
+    assert not gate.button.disabled
+    gate.button.click()
+    assert calls == [1]
+    assert ui.dashboard(cell).rows[3]["checklist"] == "accepted"
+
+    cl2 = ui.Checklist(cell, "04_identify", items=ui.STEP_CHECKLISTS["04_identify"][2:])
+    assert cl2.is_ticked("parameters_plausible")  # nothing upstream changed: still counts
+
+    cell.write_result("03_collect", {"n_train": 41})  # re-collected: 04 now sees other data
+    cl3 = ui.Checklist(cell, "04_identify", items=ui.STEP_CHECKLISTS["04_identify"][2:])
+    assert not cl3.is_ticked("parameters_plausible")
+    assert cl3.ticked_for_earlier_data("parameters_plausible")
+    assert cl3._boxes["parameters_plausible"].value is False
+    row = cl3.rows()[0]
+    assert row["state"] == "↻"
+    assert row["note"].startswith("ticked for earlier data — re-confirm") and "JD" in row["note"]
+    write, calls = _writer(cell, "04_identify")
+    gate3 = cl3.accept(write, verdicts={"meets goal": True})
+    assert gate3.button.disabled
+    assert gate3.blockers() == ["ticked for earlier data, re-confirm: "
+                                + ui.STEP_CHECKLISTS["04_identify"][2].text]
+    gate3.button.click()
+    assert calls == []
+    assert ui.dashboard(cell).rows[3]["checklist"] == "accepted for earlier data"
+    cl3._boxes["parameters_plausible"].value = True  # the engineer re-ticks in the browser
+    assert not gate3.button.disabled
+    gate3.button.click()
+    assert calls == [1] and ui.dashboard(cell).rows[3]["checklist"] == "accepted"
+    state = json.loads(cl3.path.read_text())
+    assert state["items"]["parameters_plausible"]["inputs"] == cell.inputs_fingerprint("04_identify")
+
+    cell.write_result("03_collect", {"n_train": 42})
+    auto = ui.Checklist(cell, "04_identify", items=ui.STEP_CHECKLISTS["04_identify"][2:],
+                        auto_accept=True)
+    write, calls = _writer(cell, "04_identify")
+    assert auto.accept(write, verdicts={"meets goal": True}).done and calls == [1]
+    assert json.loads(auto.path.read_text())["items"]["parameters_plausible"]["note"] \
+        == ui.HEADLESS_NOTE
+
+
+def test_inputs_fingerprint_follows_upstream_results_and_model(cell):
+    """The fingerprint changes with a prerequisite's result, not with an unrelated step's."""
+    fp0 = cell.inputs_fingerprint("04_identify")
+    cell.write_result("06_payload", {"mass_kg": 8.1})  # not an input of 04
+    assert cell.inputs_fingerprint("04_identify") == fp0
+    cell.write_result("01_master", {"mastered": True})  # optional input of 04
+    fp1 = cell.inputs_fingerprint("04_identify")
+    assert fp1 != fp0
+    assert cell.inputs_fingerprint("01_master") == cell.inputs_fingerprint("01_master")
