@@ -51,7 +51,7 @@ def virtual(seeds, cycles: int) -> None:
         vc = VirtualCell(m, seed=seed)
         vc.warm_up()
         t0 = time.perf_counter()
-        src = V.identification_for_virtual_cell(None, vc)
+        src = V.quick_identification(vc, m)  # no cell: a stand-alone calibration (60 + 40 poses)
         t_id = time.perf_counter() - t0
         plan = V.plan_test_cube(m, src.result.instrument2base, src.result.target2tool[0],
                                 target_normal=vc.tracker.target2tool[:3, 2],

@@ -3,10 +3,11 @@
 "You haven't calibrated until you've measured the result on poses you didn't use to fit the
 model." This module runs the ISO 9283 tests of :mod:`calibkit.iso9283` on the test cube:
 
-1. **Identification to validate** — the 04_identify result of the cell (rebuilt with
-   :func:`calibkit.identify_step.calibration`), or, when the cell has none (a stand-alone demo)
-   or its registration does not fit the cell, a quick one on the virtual cell
-   (:func:`identification_for_virtual_cell`, :func:`quick_identification`). Either way its
+1. **Identification to validate** — the 04_identify result of the cell, rebuilt with
+   :func:`calibkit.identify_step.calibration` (:func:`calibration_from_cell`). The step
+   validates *that* calibration, so 04_identify is required (``cell.PREREQUISITES``); there is
+   no private fallback. Stand-alone uses without a cell (tests, benchmarks) make their own
+   with :func:`quick_identification`, and such a run cannot be written into a cell. Its
    instrument frame (``instrument2base``) is the registration of the tracker to the robot base
    (which also fixes the base frame: the one the calibration defines), and its target offset
    the measuring point on the tool.
@@ -66,11 +67,11 @@ import pandas as pd
 
 from calibkit import iso9283
 from calibkit.compensate import compensate_targets, inverse_kinematics
-from calibkit.errors import CalibkitError, DataError
+from calibkit.errors import CalibkitError, CellError, DataError
 
 __all__ = [
     "RATED_LOAD_KG", "RATED_JOINT_SPEED", "RATED_JOINT_ACCEL", "Condition", "STANDARD_CONDITIONS",
-    "IdentificationSource", "quick_identification", "identification_for_virtual_cell",
+    "IdentificationSource", "quick_identification", "calibration_from_cell",
     "default_workspace", "facing_rotation", "Reachability", "CubePlan", "plan_test_cube",
     "dry_run", "test_programs", "write_test_programs", "SettlingModel", "settling_record",
     "PoseTest", "PathTest", "VirtualValidation", "pose_test_table", "before_after_table",
@@ -117,7 +118,8 @@ class IdentificationSource:
     ----------
     result : calibkit.identify.IdentificationResult
     origin : str
-        ``"04_identify"`` (the cell's step result) or ``"quick"`` (made here on the virtual cell).
+        ``"04_identify"`` (the cell's step result) or ``"quick"`` (:func:`quick_identification`,
+        stand-alone runs without a cell).
     train_rms_mm, validation_rms_mm : float or None
         Fitting residual and the identification's own hold-out RMS, mm.
     note : str
@@ -129,11 +131,13 @@ class IdentificationSource:
     train_rms_mm: float | None
     validation_rms_mm: float | None
     note: str = ""
+    check_rms_mm: float | None = None
 
     def summary(self) -> dict:
         return {"origin": self.origin, "level": self.result.level,
                 "train_rms_mm": self.train_rms_mm, "validation_rms_mm": self.validation_rms_mm,
-                "payload_kg": float(self.result.payload_kg), "note": self.note}
+                "payload_kg": float(self.result.payload_kg), "note": self.note,
+                "check_rms_mm": self.check_rms_mm}
 
 
 def _stat(d, *keys):
@@ -143,14 +147,17 @@ def _stat(d, *keys):
     return None
 
 
-def quick_identification(vcell, model, n_train: int = 60, n_validation: int = 40,
-                         level: str = "full+compliance", payload_kg: float = 0.0,
+def quick_identification(vcell, model=None, n_train: int = 60, n_validation: int = 40,
+                         level: str = "full+compliance", payload_kg: float | None = None,
                          payload_com=(0.0, 0.0, 0.05)) -> IdentificationSource:
-    """A quick identification on the virtual cell, for when the cell has no 04_identify result.
+    """A quick identification on a virtual cell, for stand-alone validation runs without a cell
+    folder (tests, benchmarks). The 08_validate step never uses it: it validates the cell's
+    04_identify (:func:`calibration_from_cell`).
 
     Random reachable poses (the virtual cell's sampler, a stand-in for the Collect step's
-    planner) are measured with ``payload_kg`` mounted, identified at ``level`` with that payload
-    declared, and evaluated on ``n_validation`` further poses.
+    planner) are measured with ``payload_kg`` mounted (default: the robot's rated load,
+    :data:`RATED_LOAD_KG`), identified at ``level`` with that payload declared, and evaluated
+    on ``n_validation`` further poses.
 
     Returns
     -------
@@ -158,57 +165,70 @@ def quick_identification(vcell, model, n_train: int = 60, n_validation: int = 40
     """
     from calibkit.identify import identify
 
+    model = vcell.model if model is None else model
+    if payload_kg is None:
+        payload_kg = RATED_LOAD_KG.get(model.name, 0.0)
     vcell.set_payload(payload_kg, payload_com)
     tr = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(n_train)))
     va = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(n_validation)))
     res = identify(model, tr, level, payload_kg=payload_kg, payload_com=payload_com)
     val = res.evaluate(va)
     return IdentificationSource(res, "quick", res.train["rms_mm"], val["rms_mm"],
-                                f"04_identify has not been run: quick {level} identification "
-                                f"on the virtual cell ({n_train} training, {n_validation} "
-                                f"hold-out poses, {payload_kg:g} kg payload)")
+                                f"quick {level} identification on the virtual cell, "
+                                f"stand-alone ({n_train} training, {n_validation} hold-out "
+                                f"poses, {payload_kg:g} kg payload)")
 
 
-def identification_for_virtual_cell(cell, vcell, smoke: bool = False,
-                                    level: str = "full+compliance",
-                                    payload_kg: float | None = None) -> IdentificationSource:
-    """The calibration to validate on a virtual cell: the cell's 04_identify, else a quick one.
+def calibration_from_cell(cell, vcell=None, n_check: int = 20) -> IdentificationSource:
+    """The calibration 08_validate validates: the cell's 04_identify result.
 
-    The 04_identify result is rebuilt with :func:`calibkit.identify_step.calibration` and used
-    when its tracker registration fits this virtual cell (20 fresh poses within 3× its stated
-    hold-out RMS, or 1 mm); otherwise — or when the cell has no 04_identify — a quick
-    identification is made here (:func:`quick_identification`, at ``payload_kg``, default the
-    robot's rated load) and the reason is recorded in ``note``.
+    Rebuilt with :func:`calibkit.identify_step.calibration`. With a virtual cell, ``n_check``
+    fresh random poses are measured and their RMS error under the calibration (with its tracker
+    registration) is recorded in ``note`` and ``check_rms_mm`` — a diagnostic only: a
+    calibration that misses them is still the one validated, and the validation then says
+    FAIL with the numbers.
+
+    Parameters
+    ----------
+    cell : calibkit.cell.Cell
+    vcell : calibkit.sim.VirtualCell, optional
+    n_check : int
+        Fresh poses of the check (0: none).
+
+    Returns
+    -------
+    IdentificationSource
+        ``origin == "04_identify"``.
+
+    Raises
+    ------
+    CellError
+        04_identify has not been run (naming the notebook), or its result cannot be rebuilt.
     """
-    model = vcell.model
-    reason = "04_identify has not been run"
-    if cell is not None and cell.has_result("04_identify"):
-        from calibkit import identify_step
+    from calibkit import identify_step
+    from calibkit.cell import notebook_for
 
-        try:
-            res = identify_step.calibration(cell)
-        except (CalibkitError, KeyError, TypeError, ValueError) as e:
-            res, reason = None, f"the 04_identify result cannot be rebuilt ({e})"
-        if res is not None:
-            s = cell.read_result("04_identify").summary
-            val_rms = _stat(s, "validation_rms_mm")
-            vcell.set_payload(res.payload_kg, res.payload_com)
-            chk = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(20)))
-            rms = res.evaluate(chk)["rms_mm"]
-            limit = max(3.0 * (val_rms or 0.0), 1.0)
-            if rms <= limit:
-                return IdentificationSource(res, "04_identify", _stat(s, "train_rms_mm"),
-                                            val_rms if val_rms is not None else rms,
-                                            f"calibration from 04_identify ({res.level}); "
-                                            f"check on 20 fresh poses: {rms:.3f} mm RMS")
-            reason = (f"the 04_identify registration does not fit this virtual cell "
-                      f"({rms:.2f} mm RMS on 20 fresh poses)")
-    n_train, n_val = (40, 20) if smoke else (60, 40)
-    rated = RATED_LOAD_KG.get(model.name, 0.0)
-    src = quick_identification(vcell, model, n_train, n_val, level,
-                               rated if payload_kg is None else payload_kg)
-    src.note = f"{reason}: " + src.note.split(": ", 1)[-1]
-    return src
+    cell.require("04_identify", for_step="08_validate")
+    try:
+        res = identify_step.calibration(cell)
+    except (KeyError, TypeError, ValueError) as e:
+        raise CellError(f"The 04_identify result cannot be rebuilt ({type(e).__name__}: {e}).",
+                        where=str(cell.step_dir("04_identify")),
+                        fix=f"re-run {notebook_for('04_identify')}.") from None
+    s = cell.read_result("04_identify").summary
+    val_rms = _stat(s, "validation_rms_mm")
+    note = f"calibration from 04_identify ({res.level})"
+    rms = None
+    if vcell is not None and n_check > 0:
+        vcell.set_payload(res.payload_kg, res.payload_com)
+        chk = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(n_check)))
+        rms = float(res.evaluate(chk)["rms_mm"])
+        note += f"; check on {n_check} fresh poses: {rms:.3f} mm RMS"
+        if rms > max(3.0 * (val_rms or 0.0), 1.0):
+            note += (" — far above its hold-out RMS: the calibration or its tracker registration "
+                     "does not fit the cell now (the validation will show it)")
+    return IdentificationSource(res, "04_identify", _stat(s, "train_rms_mm"), val_rms, note,
+                                check_rms_mm=rms)
 
 
 # ====================================================================== planning the test cube
@@ -1145,14 +1165,16 @@ class ValidationRun:
         goal = float(tolerances.get("accuracy_goal_mm", 0.2))
         rgoal = float(tolerances.get("repeatability_goal_mm", 0.05))
         gap = self.gap()
+        meets_acc = bool(a["error_mean"] * 1e3 <= goal)
+        meets_rep = bool(a["RP_l_max"] * 1e3 <= rgoal)
         return {
+            "verdict": "pass" if meets_acc and meets_rep else "fail",
             "ap_after_mm": a["AP_p_max"] * 1e3, "ap_before_mm": b["AP_p_max"] * 1e3,
             "rp_after_mm": a["RP_l_max"] * 1e3, "rp_before_mm": b["RP_l_max"] * 1e3,
             "mean_error_after_mm": a["error_mean"] * 1e3,
             "mean_error_before_mm": b["error_mean"] * 1e3,
-            "accuracy_goal_mm": goal, "meets_accuracy_goal": bool(a["error_mean"] * 1e3 <= goal),
-            "repeatability_goal_mm": rgoal,
-            "meets_repeatability_goal": bool(a["RP_l_max"] * 1e3 <= rgoal),
+            "accuracy_goal_mm": goal, "meets_accuracy_goal": meets_acc,
+            "repeatability_goal_mm": rgoal, "meets_repeatability_goal": meets_rep,
             "identification_validation_rms_mm": self.source.validation_rms_mm,
             "identification_train_rms_mm": self.source.train_rms_mm,
             "gap_ratio": gap["ratio"], "gap_flagged": gap["flagged"],
@@ -1238,11 +1260,24 @@ class ValidationRun:
                 "q_before": self.reference[0].q, "q_after": self.reference[1].q}
 
     def write(self, cell, parameters: dict | None = None):
-        """Write ``steps/08_validate/result.json`` (upstream: the 04_identify used, if any, and
-        05_tcp_frames if present)."""
-        ups = {}
-        if self.source.origin == "04_identify":
-            ups["04_identify"] = cell.read_result("04_identify")
+        """Write ``steps/08_validate/result.json`` (upstream: the 04_identify validated, and
+        05_tcp_frames if present), whatever the verdict: a failing validation is recorded
+        (``summary["verdict"] == "fail"``, with its numbers), not withheld.
+
+        Raises
+        ------
+        CellError
+            The calibration under test is not the cell's 04_identify (a stand-alone
+            :func:`quick_identification` is not a result of this cell).
+        """
+        from calibkit.cell import notebook_for
+
+        if self.source.origin != "04_identify":
+            raise CellError(f"08_validate validates the cell's 04_identify calibration; this run "
+                            f"validated a {self.source.origin!r} one.", where=str(cell.path),
+                            fix=f"run {notebook_for('04_identify')}, then validate "
+                                "calibration_from_cell(cell).")
+        ups = {"04_identify": cell.require("04_identify", for_step="08_validate")}
         if cell.has_result("05_tcp_frames"):
             ups["05_tcp_frames"] = cell.read_result("05_tcp_frames")
         return cell.write_result("08_validate", self.summary(cell.tolerances), data=self.data(),

@@ -3,6 +3,7 @@ the settling scenario against its closed form; the result and report section; th
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -22,7 +23,7 @@ def setup():
     m = calibkit.load_model("ur10e")
     vc = VirtualCell(m, seed=7)
     vc.warm_up()
-    src = V.identification_for_virtual_cell(None, vc, smoke=True)
+    src = V.quick_identification(vc, m, 40, 20)
     plan = V.plan_test_cube(m, src.result.instrument2base, src.result.target2tool[0],
                             target_normal=vc.tracker.target2tool[:3, 2],
                             verify=lambda p: V.dry_run(vc, p))
@@ -34,11 +35,11 @@ def setup():
             "truth_after": truth_after}
 
 
-def test_quick_identification_is_used_without_04_and_says_so(setup):
+def test_quick_identification_is_stand_alone_and_says_so(setup):
     """No cell: a quick full+compliance identification at the ur10e's rated 12.5 kg."""
     src = setup["src"]
     assert src.origin == "quick" and src.result.level == "full+compliance"
-    assert src.result.payload_kg == 12.5 and "04_identify has not been run" in src.note
+    assert src.result.payload_kg == 12.5 and "stand-alone" in src.note
     assert 0 < src.train_rms_mm < src.validation_rms_mm < 0.05
 
 
@@ -234,12 +235,16 @@ def test_result_and_report_section(setup, tmp_path):
 
     cell = Cell.create(tmp_path / "cell", robot="ur10e", virtual_seed=7)
     run = V.ValidationRun(setup["src"], setup["plan"], 12.5, pose_tests=[setup["ref"]])
+    with pytest.raises(calibkit.CalibkitError, match="validates the cell's 04_identify"):
+        run.write(cell)  # a stand-alone calibration is not this cell's
+    cell.write_result("04_identify", {"validation_rms_mm": 0.02}, upstream={})  # stands for 04
+    run.source = dataclasses.replace(setup["src"], origin="04_identify")
     run.write(cell, parameters={"n_cycles": N_CYCLES})
     V.save_figures(cell, run, setup["model"])
     res = cell.read_result("08_validate")
     s = res.summary
     assert s["ap_before_mm"] > 0.5 > 0.05 > s["ap_after_mm"]
-    assert s["meets_accuracy_goal"] and s["n_cycles"] == N_CYCLES
+    assert s["meets_accuracy_goal"] and s["n_cycles"] == N_CYCLES and s["verdict"] == "pass"
     assert res.data["pose_tests"][1]["poses"]["P3"]["RP_l_mm"] > 0
     assert res.arrays["attained_m"].shape == (1, 2, N_CYCLES, 5, 3)
     row = {r.step: r for r in cell.status()}["08_validate"]
@@ -297,3 +302,50 @@ def test_register_pose_recovers_a_known_frame():
     r3 = V.register_pose(T, M[:, :3, 3])  # positions only
     assert np.allclose(r3["target2tool"][:3, 3], X[:3, 3], atol=1e-8)
     assert r3["rms_mm"] < 1e-6
+
+
+# ---------------------------------------------------------------------- a failing validation
+def test_notebook_08_records_a_failing_validation(tmp_path):
+    """A cell whose 04 calibration is wrong (elbow link 2 mm too long, exported as if fitted):
+    notebook 08 still writes its result, verdict fail with the numbers, and the report section
+    says FAIL. Without 04, notebook 08 stops and names it."""
+    from calibkit import collect, identify_step
+    from calibkit.cell import Cell
+    from calibkit.demo import execute_notebook
+    from calibkit.report import section_for
+    from calibkit.report.builder import load_section_modules
+
+    nb = Path(__file__).resolve().parents[1] / "notebooks" / "08_validate.ipynb"
+    cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=7)
+    env = dict(os.environ, CALIBKIT_CELL=str(cell.path), CALIBKIT_SMOKE="1")
+    with pytest.raises(calibkit.CalibkitError, match="needs 04_identify: run notebooks/04"):
+        execute_notebook(nb, tmp_path / "08_no04.ipynb", env=env)
+    assert not cell.has_result("08_validate")
+
+    vc = collect.virtual_cell(cell)
+    rng = np.random.default_rng(3)
+    names = collect.measure_virtual(cell, {"train": vc.random_reachable_poses(30, rng=rng),
+                                           "validation": vc.random_reachable_poses(15, rng=rng)},
+                                    vcell=vc)
+    _, cleaned, reports = collect.load_sets(cell, names)
+    collect.write_result(cell, names, cleaned, reports, parameters={"payload_kg": 0.0})
+    out = identify_step.run(cell, levels=("full",))
+    res = out["results"]["full"]
+    bad = res.model.nominal_params.copy()
+    bad[res.model.param_names.index("elbow_joint.a")] += 2e-3
+    out["results"]["full"] = dataclasses.replace(res, model=res.model.with_params(bad))
+    identify_step.write(cell, out)
+
+    execute_notebook(nb, tmp_path / "08.ipynb", env=env)
+    r = cell.read_result("08_validate")
+    s = r.summary
+    assert s["verdict"] == "fail" and not s["meets_accuracy_goal"]
+    assert s["mean_error_after_mm"] > 1.0 > s["accuracy_goal_mm"]  # ~2 mm of link length
+    assert r.data["identification"]["origin"] == "04_identify"
+    assert r.provenance["upstream"]["04_identify"] == cell.read_result("04_identify").sha256
+    assert {x.step: x for x in cell.status()}["08_validate"].state == "done"
+    load_section_modules()
+    markup = section_for("08_validate")(cell, r)
+    first = markup.splitlines()[0]
+    assert first.startswith("#verdict(false)[ISO 9283 validation of the calibration: mean "
+                            "position error above the accuracy goal")

@@ -53,8 +53,23 @@ def validate_section(cell, result) -> Markup:
     tests = d["pose_tests"]
     ref = tests[0]["condition"] if tests else ""
     out = []
+    # The overall verdict first: a failed validation is recorded and reported, with its numbers.
+    passed = s.get("verdict", "pass" if s.get("meets_accuracy_goal")
+                   and s.get("meets_repeatability_goal") else "fail") == "pass"
+    failed = [t for ok, t in ((s.get("meets_accuracy_goal"), "mean position error above the "
+                               "accuracy goal"),
+                              (s.get("meets_repeatability_goal"), "repeatability RP above its "
+                               "goal")) if not ok]
+    out.append(verdict(passed, "ISO 9283 validation of the calibration: "
+                       + ("every goal met" if passed else "; ".join(failed) or "failed")
+                       + f" (mean error after {fmt(s.get('mean_error_after_mm'), 'mm')}, goal "
+                       f"{fmt(s.get('accuracy_goal_mm'), 'mm')}; RP "
+                       f"{fmt(s.get('rp_after_mm'), 'mm')}, goal "
+                       f"{fmt(s.get('repeatability_goal_mm'), 'mm')})"))
+    out.append("\n")
     origin = ("the cell's identification (04_identify)" if ident.get("origin") == "04_identify"
-              else "a quick identification made by this step (04_identify had not been run)")
+              else "an identification that is not the cell's 04_identify (written by an "
+                   "earlier calibkit)")
     c = cube.get("centre_m", [None] * 3)
     out.append(
         f"Calibration under test: {escape(origin)}, level *{escape(ident.get('level', '?'))}*; "
