@@ -93,6 +93,9 @@ DEFAULT_TOLERANCES = {
     "handeye_tol_deg": 0.2,         # hand-eye rotation residual
 }
 
+#: The tool declarations a cell.yaml ``tool:`` section holds (:meth:`Cell.declared_tool`).
+TOOL_KEYS = ["tcp_xyz_mm", "tcp_rpy_deg", "mass_kg", "com_mm"]
+
 DEFAULT_INSTRUMENTS = {"tracker": {"kind": "laser_tracker", "mpe_um": 15.0, "mpe_um_per_m": 6.0}}
 
 
@@ -413,6 +416,44 @@ class Cell:
     @property
     def instruments(self) -> dict:
         return self.config.get("instruments") or {}
+
+    def declared_tool(self, keys: Iterable[str] | None = None) -> dict:
+        """What is declared for the mounted tool: the TCP of its drawing and the payload the
+        controller has been given.
+
+        From the ``tool:`` section of cell.yaml (``tcp_xyz_mm``, ``tcp_rpy_deg``, ``mass_kg``,
+        ``com_mm``); a virtual cell fills what it does not give with its own tool's
+        declarations (:func:`calibkit.sim.tool.declared_tool`: the drawing's TCP within the
+        tool's tolerance of the real one, the data sheet's payload).
+
+        Parameters
+        ----------
+        keys : iterable of str, optional
+            The declarations needed (default all four); CellError if one is missing.
+
+        Returns
+        -------
+        dict
+            The declarations (mm, deg, kg), plus ``source``.
+        """
+        keys = list(keys) if keys is not None else TOOL_KEYS
+        given = dict(self.config.get("tool") or {})
+        out = {}
+        if self.virtual_seed is not None:
+            from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
+
+            out = declared_tool(self.virtual_seed)
+        out.update(given)
+        if given:
+            out["source"] = "cell.yaml"
+        missing = [k for k in keys if out.get(k) is None]
+        if missing:
+            raise CellError(f"cell.yaml declares no {', '.join(missing)} for the tool.",
+                            where=str(self.path / "cell.yaml"),
+                            fix="add the controller's current declaration, e.g. `tool: "
+                                "{tcp_xyz_mm: [0, 0, 150], tcp_rpy_deg: [0, 0, 0], mass_kg: 2.5, "
+                                "com_mm: [0, 0, 60]}`, or give the notebook parameter.")
+        return out
 
     def model_source(self) -> str:
         """Built-in model name, or absolute path of the model file in ``config/``."""

@@ -19,6 +19,7 @@ from calibkit.identify import identify
 from calibkit.scenarios import SCENARIOS, apply_scenario
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.dynamics import FTSensor, demo_tool, measure_static_wrenches
+from calibkit.sim.tool import declared_tool
 
 SEED = 7
 
@@ -131,14 +132,40 @@ def _touches(vc, ur10e):
     return F, tcp.tcp_from_touches(F)
 
 
+def test_fault_free_cell_declares_its_real_tool(tmp_path):
+    """A virtual cell's default declarations (notebooks 05 and 06) are the mounted tool's: the
+    drawing's TCP within 0.1–0.3 mm of the real one, the data sheet's payload; cell.yaml's
+    ``tool:`` section overrides them; a real cell without one is told what to add."""
+    cell = Cell.create(tmp_path / "v", robot="ur10e", virtual_seed=SEED)
+    d = cell.declared_tool()
+    assert d == declared_tool(SEED)
+    off = np.linalg.norm(np.subtract(d["tcp_xyz_mm"], np.asarray(TOOL[:3, 3]) * 1e3))
+    assert 0.1 - 0.01 <= off <= 0.3 + 0.01
+    assert d["mass_kg"] == pytest.approx(demo_tool(SEED)["mass_kg"], abs=0.05)
+    assert d["mass_kg"] == 8.1
+    cell.config["tool"] = {"mass_kg": 2.5}
+    assert cell.declared_tool()["mass_kg"] == 2.5
+    assert cell.declared_tool()["tcp_xyz_mm"] == d["tcp_xyz_mm"]
+    real = Cell.create(tmp_path / "r", robot="ur10e")
+    with pytest.raises(CellError, match="declares no mass_kg"):
+        real.declared_tool(["mass_kg"])
+
+
+def _fault_free_tcp():
+    return np.array(declared_tool(SEED)["tcp_xyz_mm"]) / 1e3
+
+
 def test_bad_tcp_fails_the_touch_check(ur10e):
-    """On a robot that is its nominal model (the TCP check isolated, as in test_tcp): the true
-    TCP passes the touch check of notebook 05, the scenario's declared TCP fails it."""
+    """On a robot that is its nominal model (the TCP check isolated, as in test_tcp): the
+    fault-free cell's drawing TCP passes the touch check of notebook 05 (not flagged), the
+    scenario's declared TCP fails it."""
     F, fit = _touches(VirtualCell(ur10e, seed=SEED, config=SimConfig.error_free()), ur10e)
     declared = np.array(SCENARIOS["bad_tcp"].parameters["05_tcp_frames"]["cad_xyz_mm"]) / 1e3
-    good = tcp.touch_check(TOOL, F, fitted=fit)
+    good = tcp.touch_check(_fault_free_tcp(), F, fitted=fit)
     bad = tcp.touch_check(declared, F, fitted=fit)
-    assert good["ok"] and good["offset_norm_mm"] < 0.3 and good["offset_sigma"] < 5
+    # the touches (σ ~ 0.02 mm) are sharper than the drawing's tolerance, so the right drawing
+    # is a few σ off — far from the wrong one's hundreds
+    assert good["ok"] and good["offset_norm_mm"] < 0.3 and good["offset_sigma"] < 20
     assert not bad["ok"] and bad["offset_norm_mm"] > 4.0 and bad["offset_sigma"] > 20
 
 
@@ -148,7 +175,7 @@ def test_bad_tcp_stands_out_of_the_robot_error_on_the_uncalibrated_cell(ur10e):
     the declared TCP is ~10x further from the fitted one than the true TCP is."""
     F, fit = _touches(VirtualCell(ur10e, seed=SEED), ur10e)
     declared = np.array(SCENARIOS["bad_tcp"].parameters["05_tcp_frames"]["cad_xyz_mm"]) / 1e3
-    good = tcp.touch_check(TOOL, F, fitted=fit)
+    good = tcp.touch_check(_fault_free_tcp(), F, fitted=fit)
     bad = tcp.touch_check(declared, F, fitted=fit)
     assert good["offset_norm_mm"] < 1.0 and bad["offset_norm_mm"] > 6 * good["offset_norm_mm"]
     assert bad["spread_mm"] > 4 * good["spread_mm"]
@@ -165,7 +192,8 @@ def test_wrong_payload_is_flagged_by_the_payload_step(ur10e):
     p = SCENARIOS["wrong_payload"].parameters["06_payload"]
     wrong = payload.InertialParameters(p["declared_mass_kg"],
                                        np.asarray(p["declared_com_mm"]) / 1e3, np.zeros((3, 3)))
-    right = payload.InertialParameters(tool["mass_kg"], np.asarray(tool["com"]), np.zeros((3, 3)))
+    d = declared_tool(SEED)  # what the fault-free cell declares (notebook 06's default)
+    right = payload.InertialParameters(d["mass_kg"], np.asarray(d["com_mm"]) / 1e3, np.zeros((3, 3)))
     poses = payload.ft_pose_plan(ur10e, 8, seed=1)
     tol = calibkit.cell.DEFAULT_TOLERANCES
     for declared, is_wrong in ((right, False), (wrong, True)):
