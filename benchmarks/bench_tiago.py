@@ -3,7 +3,8 @@
 Train on the 2021-11-30 postures, validate on the 2021-11-26 ones (another day), FIGAROH's own
 protocol: the training frames (base2mocap, marker offset) are applied unchanged to the
 validation day. Position error norm of point 1, RMS in mm; solve time of each in the same run
-(calibkit: the whole ``identify`` call — registration start, rank test, LM, covariance;
+(calibkit: the whole ``identify`` call — registration start, rank test, PRESS parameter
+selection, LM, covariance;
 FIGAROH: ``solve()``). Then calibkit with all four hand points (the full 6-D pose FIGAROH
 discards), and with the validation frames re-registered (``--reregister-eval``).
 
@@ -84,6 +85,13 @@ def main(argv=None) -> None:
         print(f"{level:<9}{len(res.estimated):>6d} /{fp:>3d}{res.train['rms_mm']:>9.3f} /{ft:>6.3f}"
               f"{ev['rms_mm']:>11.3f} /{fv:>6.3f}{t_ck * 1e3:>11.1f} /{fs * 1e3:>7.1f}{ratio}"
               f"{PUBLISHED[level][1]:>15.2f}")
+    res_all = identify(model, tr1, "full", select=None)
+    res_sel = identify(model, tr1, "full")
+    n_press = sum("PRESS" in why for why in res_sel.removed.values())
+    print(f"\nfull, parameter selection: PRESS (leave-one-pose-out on the training poses) keeps "
+          f"{len(res_sel.estimated)} of {len(res_sel.estimated) + n_press} identifiable "
+          f"unknowns; fitting all of them (select=None): train {res_all.train['rms_mm']:.3f}, "
+          f"validation {res_all.evaluate(va1)['rms_mm']:.3f} mm")
     print("\ncalibkit with all four hand points (full 6-D pose) and with re-registered validation:")
     print(f"{'level':<9}{'params':>7}{'train p1':>10}{'val p1':>9}{'val all':>9}"
           f"{'val p1 rereg':>14}")

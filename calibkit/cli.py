@@ -13,7 +13,7 @@
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
-                      [--reregister-eval] [--json OUT.json]
+                      [--reregister-eval] [--select auto|press|none] [--json OUT.json]
 
 Subcommands live in :data:`SUBCOMMANDS`; add one with the :func:`subcommand` decorator (import
 heavy modules inside the ``run`` function so that ``calibkit --help`` stays fast)::
@@ -199,6 +199,10 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                    help="refit the instrument frame and target offsets on each evaluation set")
     p.add_argument("--payload-kg", type=float, default=0.0, help="declared payload (compliance)")
     p.add_argument("--robust", choices=("huber", "soft_l1"), help="robust loss")
+    p.add_argument("--select", choices=("auto", "press", "none"), default="auto",
+                   help="parameter selection: fit only the parameters that lower the "
+                        "leave-one-pose-out error (press), all identifiable ones (none), or "
+                        "press when poses are few (auto, default)")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
 
 
@@ -222,7 +226,8 @@ def _identify(args: argparse.Namespace) -> int:
     evals = {Path(p).name: read(p) for p in args.eval}
     _, report = identify_and_evaluate(model, train, evals, level=args.level,
                                       reregister_eval=args.reregister_eval,
-                                      payload_kg=args.payload_kg, robust=args.robust)
+                                      payload_kg=args.payload_kg, robust=args.robust,
+                                      select=None if args.select == "none" else args.select)
     report["model"] = {"source": str(args.model), "joints": model.joint_names}
     print(format_table(report))
     if args.json:

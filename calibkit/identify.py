@@ -161,6 +161,7 @@ class IdentificationResult:
     residuals: np.ndarray  # (N, K, 3) m, base frame
     outliers: list = field(default_factory=list)  # (pose_id, residual_mm)
     warnings: list = field(default_factory=list)
+    selection: list = field(default_factory=list)  # (name, PRESS) forward path when select="press"
 
     def predict_points(self, q: np.ndarray) -> np.ndarray:
         """Predicted target points in the instrument frame, (N, K, 3) m, with compliance."""
@@ -229,6 +230,7 @@ class IdentificationResult:
             "correlated": [list(c) for c in self.correlated],
             "outliers": [{"pose": int(p), "residual_mm": float(r)} for p, r in self.outliers],
             "warnings": list(self.warnings),
+            "selection": [[nm, float(v)] for nm, v in self.selection],
         }
 
 
@@ -268,14 +270,19 @@ def _check_data(model, ms):
 def closed_form_registration(tool2base: np.ndarray, points: np.ndarray, max_iter: int = 50):
     """Closed-form start of the frames: instrument2base and target offsets, nominal kinematics.
 
-    Alternates Kabsch (measured points onto the predicted target points) and the linear
-    least-squares target offsets (``R_i t_k = instrument2base·p_ik − p_i``) until the cost
-    settles, starting from offsets at 0 (the flange origin).
+    ``R·m_ik + p = R_i·t_k + p_i`` is linear in the entries of R (as a general 3×3 matrix), p
+    and the offsets t_k: one linear least-squares solve, R projected onto SO(3), then
+    alternating Kabsch (measured points onto the predicted target points) and the linear
+    least-squares offsets until the cost settles (a few rounds; measured points on a plane or
+    a line leave the general matrix undetermined, and the alternation then starts from
+    offsets at 0, the flange origin).
 
     Parameters
     ----------
     tool2base : (N, 4, 4) array
     points : (N, K, 3) array, instrument frame
+    max_iter : int
+        Alternation rounds at most.
 
     Returns
     -------
@@ -283,8 +290,21 @@ def closed_form_registration(tool2base: np.ndarray, points: np.ndarray, max_iter
     target2tool : (K, 3) array
     """
     Rt, pt = tool2base[:, :3, :3], tool2base[:, :3, 3]
-    K = points.shape[1]
+    N, K = points.shape[:2]
     t_k = np.zeros((K, 3))
+    # rows (i, k, axis a): Σ_b m_ikb R_ab + p_a − (R_i t_k)_a = p_ia
+    A = np.zeros((N, K, 3, 12 + 3 * K))
+    for a in range(3):
+        A[:, :, a, 3 * a:3 * a + 3] = points
+        A[:, :, a, 9 + a] = 1.0
+    for k in range(K):
+        A[:, k, :, 12 + 3 * k:15 + 3 * k] = -Rt
+    A = A.reshape(3 * N * K, -1)
+    b = np.broadcast_to(pt[:, None, :], (N, K, 3)).reshape(-1)
+    scale = np.linalg.norm(A, axis=0) + 1e-300
+    sol, _, rank, sv = np.linalg.lstsq(A / scale, b, rcond=None)
+    if rank == A.shape[1] and sv[-1] > 1e-8 * sv[0]:
+        t_k = (sol / scale)[12:].reshape(K, 3)
     src = points.reshape(-1, 3)
     prev = np.inf
     for _ in range(max(1, max_iter)):
@@ -294,7 +314,7 @@ def closed_form_registration(tool2base: np.ndarray, points: np.ndarray, max_iter
         t_k = np.einsum("nji,nkj->kni", Rt, meas_b - pt[:, None, :]).mean(axis=1)
         r = meas_b - (np.einsum("nij,kj->nki", Rt, t_k) + pt[:, None, :])
         cost = float(np.sum(r * r))
-        if prev - cost <= 1e-12 * max(cost, 1e-30) + 1e-18:
+        if prev - cost <= 1e-9 * max(cost, 1e-30) + 1e-18:
             break
         prev = cost
     return T, t_k
@@ -359,7 +379,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
              robust: str | None = None, rtol: float = 1e-6, max_nfev: int = 200,
              payload_kg: float = 0.0, payload_com=(0.0, 0.0, 0.0), compliance=None, outlier_sigma: float = 4.0,
              prior_std=None, weighting: str = "auto", orientation: bool | None = None,
-             instrument2base=None,
+             instrument2base=None, params=None, select: str | None = "auto",
              _nominal_for_gravity=None) -> IdentificationResult:
     """Identify a calibrated kinematic model from measured static poses.
 
@@ -400,6 +420,18 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         least squares.
     instrument2base : (4, 4) array, optional
         Starting instrument frame (default: Kabsch on the nominal model's flange positions).
+    params : sequence of str, optional
+        The model parameters to estimate instead of the level's own list (e.g. a subset chosen
+        by :func:`select_parameters`); each must be one the level estimates. The observability
+        test still removes the unidentifiable ones.
+    select : {"auto", "press", None}
+        ``"press"``: of the identifiable parameters, fit only those that lower the
+        leave-one-pose-out prediction error on the training poses
+        (:func:`calibkit.observability.select_by_press`) — for small pose sets, where fitting
+        every identifiable parameter fits noise and unmodelled error. None: fit them all.
+        ``"auto"`` (default): PRESS when there are fewer than 20 poses per candidate
+        parameter; with more, every identifiable parameter is estimated well and the
+        selection would only cost time.
 
     Returns
     -------
@@ -416,6 +448,12 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
             warnings.append(f"joint {j.name} never moved (range {mv:.2e}): its parameters are "
                             "unobservable and are removed")
     model_names = level_parameters(model, level)
+    if params is not None:
+        unknown = [nm for nm in params if nm not in model_names]
+        if unknown:
+            raise CalibkitError(f"Parameters {unknown} are not estimated at level {level!r}.",
+                                fix=f"Choose among the level's parameters: {model_names}.")
+        model_names = [nm for nm in model_names if nm in set(params)]
     never = {}  # a joint that never moved: its zero offset is certainly unobservable
     for j, mv in zip(model.joints, moved):
         key = f"{j.name}.theta" if j.type == "revolute" else f"{j.name}.d"
@@ -458,9 +496,12 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
 
     # closed-form start: flange positions (nominal) vs measured point 1
     t_start0 = np.zeros(3 * K)
-    if instrument2base is None:
-        T0, t_off = closed_form_registration(model.fk(q_eff(np.zeros(model.n_joints))),
-                                             ms.points, max_iter=15)  # a start: LM finishes
+    T_nominal = model.fk(q_eff(np.zeros(model.n_joints)))  # nominal chain, no deflection
+    frames_only = not (len(model_names) or use_compliance)
+    if instrument2base is None:  # a start: LM converges from it. When nothing else is fitted
+        # before the final solve, σ0 is estimated from it: its residual is within a few % of the
+        # optimum's, less than σ0's own sampling error (≈ 1/√(2·dof), 7 % for 100 residuals)
+        T0, t_off = closed_form_registration(T_nominal, ms.points, max_iter=2)
         t_start0 = t_off.ravel()
     else:
         T0 = np.asarray(instrument2base, float)
@@ -557,19 +598,17 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
 
     R_t0 = np.eye(3)
     if use_rot:  # start: chordal mean of the target's rotation in the tool frame
-        T_start = model.fk(q_eff(np.zeros(model.n_joints)))
-        M = np.einsum("nji,jk,nkl->il", T_start[:, :3, :3], T0[:3, :3], ms.rotations)
+        M = np.einsum("nji,jk,nkl->il", T_nominal[:, :3, :3], T0[:3, :3], ms.rotations)
         U, _, Vt = np.linalg.svd(M)
         R_t0 = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    fixed_chain = (model.fk(q_eff(np.zeros(model.n_joints)), p_all)
-                   if not len(model_idx) and not use_compliance else None)
+    fixed_chain = T_nominal if not len(model_idx) and not use_compliance else None
     prefit = {"chain": None}  # set while the frames-only pre-fit runs
     x0 = np.concatenate([p_all[model_idx], np.zeros(len(comp_names)), np.zeros(6), t_start0,
                          np.zeros(len(rot_names))])
     # Observability at the start point (frames-only first so offsets start sensible)
     frames_mask = np.array([nm.startswith(("instrument.", "target")) for nm in names])
     if len(model_names) or use_compliance:
-        prefit["chain"] = model.fk(q_eff(np.zeros(model.n_joints)), p_all)  # model held fixed
+        prefit["chain"] = T_nominal  # model held fixed
         xf = _solve(lambda x: residual_and_jac(_embed(x, x0, frames_mask), False)[0],
                     lambda x: residual_and_jac(_embed(x, x0, frames_mask))[1][:, frames_mask],
                     x0[frames_mask], None, max_nfev, tol=1e-6)[0]
@@ -579,48 +618,91 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     # the model cannot explain (σ0, the same for every point). Weighting by the instrument's σ
     # alone is right only when σ0 is negligible; otherwise it over-trusts the "quiet" points.
     auto_w = weighting == "auto" and ms.point_std is not None and np.ptp(std) > 0.1 * std.mean()
-    reweight_after_solve = auto_w and not (len(model_names) or use_compliance)
-    if auto_w and not reweight_after_solve:  # estimate σ0 from the frames-only fit
+    if auto_w:  # estimate σ0 from the frames-only fit (for the frames level: its closed-form start)
         e0 = residual_and_jac(x0, False)[0]
         w[:] = _combined_weights(e0[:n_pos], w, std, int(frames_mask.sum()), warnings)
         if use_rot:
             w_rot[:] = _combined_weights(e0[n_pos:], w_rot, rstd, 3, warnings,
                                          "orientation", "mrad")
-    _, J0 = residual_and_jac(x0, at_prediction=True)
-    magnitude = np.array([1e-5 if nm.endswith(".compliance") else 1.0 for nm in names])
-    keep, removed = observability.identifiable_subset(J0, names, rtol=rtol,
-                                                      always_keep=frames_mask,
-                                                      describe=describe_param,
-                                                      magnitude=magnitude)
+    if select == "auto":  # PRESS where poses are few for the candidates (it then matters)
+        select = "press" if n < 20 * max(len(names) - int(frames_mask.sum()), 1) else None
+    if select not in (None, "press"):
+        raise CalibkitError(f"Unknown parameter selection {select!r}.",
+                            fix="Use 'auto', 'press' or None.")
+    if frames_only:  # nothing to choose: the frames are always estimated
+        keep, removed = np.ones(len(names), bool), {}
+    else:
+        _, J0 = residual_and_jac(x0, at_prediction=True)
+        magnitude = np.array([1e-5 if nm.endswith(".compliance") else 1.0 for nm in names])
+        keep, removed = observability.identifiable_subset(J0, names, rtol=rtol,
+                                                          always_keep=frames_mask,
+                                                          describe=describe_param,
+                                                          magnitude=magnitude)
     removed = {**never, **removed}
-    prior_w = np.zeros(len(names))
+    prior_full = np.zeros(len(names))
     if prior_std is not None:
         for k, nm in enumerate(model_names):
             kind = "angle" if nm.rsplit(".", 1)[1] in ("alpha", "beta", "theta") else "length"
-            prior_w[k] = 1.0 / prior_std[kind]
-    prior_w = prior_w[keep]
-    x_nom = x0[keep].copy()
+            prior_full[k] = 1.0 / prior_std[kind]
+
+    def solve_subset(mask, x_start):
+        """LM on the unknowns in ``mask`` (the others at x0) → x, nfev, status, (e, J) at x."""
+        prior_w, x_nom = prior_full[mask], x0[mask]
+        has_prior = bool(np.any(prior_w))
+        # MINPACK asks for the Jacobian at the point it has just evaluated: computing both in
+        # one pass along the chain (and keeping J for that call) is cheaper than two passes
+        last = {"x": None, "e": None, "J": None}
+
+        def fun(xk):
+            e, J = residual_and_jac(_embed(xk, x0, mask))
+            last.update(x=xk.copy(), e=e, J=J)
+            return np.concatenate([e, prior_w * (xk - x_nom)]) if has_prior else e
+
+        def jac(xk):
+            J = last["J"] if last["x"] is not None and np.array_equal(xk, last["x"]) else \
+                residual_and_jac(_embed(xk, x0, mask))[1]
+            J = J[:, mask]
+            return np.vstack([J, np.diag(prior_w)]) if has_prior else J
+
+        sol, nfev, status = _solve(fun, jac, x_start[mask], robust, max_nfev)
+        at_sol = (last["e"], last["J"]) if np.array_equal(sol, last["x"]) else None
+        return _embed(sol, x0, mask), nfev, status, at_sol
+
+    selection = []
+    if select == "press" and (keep & ~frames_mask).any():
+        # Selection on the problem linearised at the start. Where that linearisation was rough
+        # (large nominal errors: the fit's residual differs from the linear prediction by more
+        # than 5 %), it is repeated at the chosen fit's solution, at most three times.
+        rows = np.concatenate([np.repeat(np.arange(n), 3 * K),
+                               np.repeat(np.arange(n), 3) if use_rot else np.zeros(0, int)])
+        fitted = ~frames_mask
+        x_lin, J_lin, chosen, nfev = x0, J0, None, 0
+        e_lin = residual_and_jac(x0, False)[0]
+        for _round in range(3):
+            e_start = e_lin - J_lin[:, fitted] @ (x_lin[fitted] - x0[fitted])  # frames only
+            new, selection, _ = observability.select_by_press(J_lin, e_start, rows, keep,
+                                                              frames_mask, names)
+            if chosen is not None and np.array_equal(new, chosen):
+                break
+            chosen = new
+            Jc = J_lin[:, chosen]
+            predicted = np.linalg.norm(e_start - Jc @ np.linalg.lstsq(Jc, e_start, rcond=None)[0])
+            x, nf, status, at_sol = solve_subset(chosen, np.where(chosen, x_lin, x0))
+            nfev += nf
+            x_lin = x
+            e_lin, J_lin = at_sol if at_sol is not None else residual_and_jac(x)
+            if abs(np.linalg.norm(e_lin) - predicted) <= 0.05 * predicted:
+                break
+        for k in np.flatnonzero(keep & ~chosen):
+            removed[names[k]] = (f"{describe_param(names[k])}: identifiable, but fitting it does "
+                                 "not lower the leave-one-pose-out prediction error (PRESS) "
+                                 "on these poses")
+        keep, at_sol = chosen, (e_lin, J_lin)
+    else:
+        x, nfev, status, at_sol = solve_subset(keep, x0)
+    prior_w, x_nom = prior_full[keep], x0[keep]
     has_prior = bool(np.any(prior_w))
-
-    def fun(xk):
-        e = residual_and_jac(_embed(xk, x0, keep), False)[0]
-        return np.concatenate([e, prior_w * (xk - x_nom)]) if has_prior else e
-
-    def jac(xk):
-        J = residual_and_jac(_embed(xk, x0, keep))[1][:, keep]
-        return np.vstack([J, np.diag(prior_w)]) if has_prior else J
-
-    sol, nfev, status = _solve(fun, jac, x0[keep], robust, max_nfev)
-    if reweight_after_solve:
-        e1 = residual_and_jac(_embed(sol, x0, keep), False)[0]
-        w[:] = _combined_weights(e1[:n_pos], w, std, int(keep.sum()), warnings)
-        if use_rot:
-            w_rot[:] = _combined_weights(e1[n_pos:], w_rot, rstd, 3, warnings,
-                                         "orientation", "mrad")
-        sol2, nfev2, status = _solve(fun, jac, sol, robust, max_nfev)
-        sol, nfev = sol2, nfev + nfev2
-    x = _embed(sol, x0, keep)
-    e, J = residual_and_jac(x)
+    e, J = at_sol if at_sol is not None else residual_and_jac(x)
     Jk = J[:, keep]
     if has_prior:  # covariance and conditioning of the MAP problem
         Jk = np.vstack([Jk, np.diag(prior_w)])
@@ -640,7 +722,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     outliers = [(int(pid), float(r * 1e3)) for pid, r in zip(ms.pose_ids, pose_res) if r > thr]
     comp = c if use_compliance else comp_fixed
     result = IdentificationResult(
-        level=level, nominal=nominal, model=model.with_params(p), params=p,
+        level=level, nominal=nominal, model=model.with_params(p) if len(model_idx) else model, params=p,
         estimated=est_names, values=dict(zip(est_names, x[keep].tolist())),
         std=dict(zip(est_names, sd.tolist())), removed=removed,
         correlated=observability.correlated_pairs(cov, est_names),
@@ -650,7 +732,8 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         payload_com=np.asarray(payload_com, float),
         target_rotation=(R_t0 @ delta_transform([0, 0, 0, *dt])[:3, :3]) if use_rot else None,
         iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
-        train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings)
+        train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
+        selection=selection)
     # the result's model already holds p; keep the compliance for predictions
     result.train = position_error_stats(res_m[:, 0])
     if K > 1:
@@ -706,7 +789,7 @@ def _embed(xs, x_full, mask):
     return x
 
 
-def _solve(fun, jac, x0, robust, max_nfev, tol=1e-12):
+def _solve(fun, jac, x0, robust, max_nfev, tol=1e-10):
     if robust is None:
         r = scipy.optimize.least_squares(fun, x0, jac=jac, method="lm", x_scale="jac",
                                          max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
@@ -770,8 +853,11 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
 
 def format_table(report: dict) -> str:
     """Plain-text table of :func:`identify_and_evaluate`'s report (mm)."""
+    n_press = sum("PRESS" in why for why in report["removed"].values())
     lines = [f"level {report['level']}: {report['n_params']} parameters estimated, "
-             f"{len(report['removed'])} removed as unobservable, condition number "
+             f"{len(report['removed']) - n_press} removed as unobservable, "
+             + (f"{n_press} not worth fitting (PRESS), " if n_press else "")
+             + f"condition number "
              f"{report['condition_number']:.1f}, solve {report['solve_seconds'] * 1e3:.1f} ms "
              f"({report['iterations']} evaluations)"]
     lines.append(f"{'set':<44}{'role':<12}{'n':>5}{'nominal rms':>13}{'rms':>9}{'mean':>9}"

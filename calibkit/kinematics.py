@@ -227,19 +227,19 @@ class KinematicModel:
         frames[:, 0] = F
         for i in range(n):
             alpha, a, beta, theta, d = full[5 * i: 5 * i + 5]
-            A = _row_constant(alpha, a, beta, theta)
-            M = np.zeros((N, 4, 4))
-            M[:, 3, 3] = 1.0
+            G = F @ _row_constant(alpha, a, beta, theta)
+            # G · Rz(q) · Tz(d) (revolute) or G · Tz(d + q) (prismatic), column by column:
+            # cheaper than building the joint matrices and a second batched product
+            F = np.empty((N, 4, 4))
             if self._revolute[i]:
-                c, sn = np.cos(q[:, i]), np.sin(q[:, i])
-                M[:, 0, 0] = M[:, 1, 1] = c
-                M[:, 0, 1], M[:, 1, 0] = -sn, sn
-                M[:, 2, 2] = 1.0
-                M[:, 2, 3] = d
+                c, sn = np.cos(q[:, i])[:, None], np.sin(q[:, i])[:, None]
+                F[:, :, 0] = G[:, :, 0] * c + G[:, :, 1] * sn
+                F[:, :, 1] = G[:, :, 1] * c - G[:, :, 0] * sn
+                F[:, :, 3] = G[:, :, 2] * d + G[:, :, 3]
             else:
-                M[:, 0, 0] = M[:, 1, 1] = M[:, 2, 2] = 1.0
-                M[:, 2, 3] = d + q[:, i]
-            F = (F @ A) @ M
+                F[:, :, :2] = G[:, :, :2]
+                F[:, :, 3] = G[:, :, 2] * (d + q[:, i])[:, None] + G[:, :, 3]
+            F[:, :, 2] = G[:, :, 2]
             frames[:, i + 1] = F
         frames[:, n + 1] = F @ (self.tool_nominal @ delta_transform(full[nj + 6: nj + 12]))
         return frames, full

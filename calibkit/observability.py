@@ -161,3 +161,103 @@ def correlated_pairs(cov: np.ndarray, names: list[str], threshold: float = 0.9):
             if np.isfinite(rho[i, j]) and abs(rho[i, j]) > threshold:
                 out.append((names[i], names[j], float(rho[i, j])))
     return out
+
+
+def select_by_press(J: np.ndarray, residual: np.ndarray, pose_of_row: np.ndarray,
+                    keep: np.ndarray, always_keep: np.ndarray, names: list[str],
+                    tol: float = 1e-4) -> tuple[np.ndarray, list[tuple[str, float]], int]:
+    """Forward selection of parameters by the leave-one-pose-out prediction error (PRESS).
+
+    "Identifiable" (:func:`identifiable_subset`) is not "worth fitting": with few poses a
+    parameter whose effect is small against the model's residual level fits noise and
+    unmodelled error, and the calibration predicts new poses worse. This is stepwise regression
+    on the linearised problem at the start point: starting from the ``always_keep`` columns (the
+    instrument frame and target offsets), add the parameter that most lowers PRESS, the
+    leave-one-pose-out error predicted in closed form from the hat matrix (for pose i with
+    residual block e_i and hat block H_ii: e_i,loo = (I − H_ii)⁻¹ e_i), until every candidate
+    has been added; keep the set with the lowest PRESS along the path. Only the training poses
+    are used. Written here because no maintained library does grouped (per-pose) PRESS on a
+    given Jacobian.
+
+    Parameters
+    ----------
+    J : (M, P) array
+        Weighted identification Jacobian at the start point.
+    residual : (M,) array
+        Weighted residuals at the start point (after the frames-only fit).
+    pose_of_row : (M,) int array
+        The pose each residual row belongs to; every pose must own the same number of rows.
+    keep : (P,) bool array
+        Identifiable parameters (candidates are ``keep & ~always_keep``).
+    always_keep : (P,) bool array
+    names : list of str, length P
+    tol : float
+        A candidate is skipped while the sine of its angle to the chosen columns is below this.
+
+    Returns
+    -------
+    chosen : (P,) bool array
+        ``always_keep`` columns plus the selected ones.
+    path : list of (name, press_rms)
+        The forward path, starting with ``("", PRESS of always_keep alone)``; ``press_rms`` is
+        the RMS over poses of the norm of the left-out weighted residual block (units of σ).
+    n_chosen : int
+        How many of ``path[1:]`` are in ``chosen``.
+    """
+    M, P = J.shape
+    order = np.argsort(pose_of_row, kind="stable")
+    counts = np.bincount(pose_of_row)
+    counts = counts[counts > 0]
+    if counts.min() != counts.max():
+        raise ValueError("every pose must own the same number of residual rows")
+    n, b = counts.size, int(counts[0])
+    A, _ = scale_columns(J[order])
+    e = residual[order].copy()
+    base = np.flatnonzero(always_keep & keep)
+    Q = np.linalg.qr(A[:, base])[0] if base.size else np.zeros((M, 0))
+    e -= Q @ (Q.T @ e)
+    Qb = Q.reshape(n, b, -1)
+    H = np.einsum("nik,njk->nij", Qb, Qb)
+    eye = np.eye(b)
+
+    def press(Hb, eb):
+        """PRESS RMS for hat blocks Hb (..., n, b, b) and residual blocks eb (..., n, b)."""
+        IH = eye - Hb
+        # eigenvalues of I − H lie in [0, 1], so det ≤ the smallest: near 0, one pose alone
+        # determines a direction and cannot be predicted from the others
+        ok = np.linalg.det(IH) > 1e-10  # (..., n)
+        IH[~ok] = eye
+        loo = np.linalg.solve(IH, eb[..., None])[..., 0]
+        return np.where(ok.all(axis=-1), np.sqrt(np.mean(np.sum(loo ** 2, axis=-1), axis=-1)),
+                        np.inf)
+
+    path = [("", float(press(H, e.reshape(n, b))))]
+    cand = list(np.flatnonzero(keep & ~always_keep))
+    added = []
+    chunk = max(1, int(4e6 // (n * b * b)))  # candidates scored at once (memory bound)
+    while cand:
+        G = A[:, cand] - Q @ (Q.T @ A[:, cand])
+        g = np.linalg.norm(G, axis=0)
+        ok = np.flatnonzero(g >= tol)
+        if not ok.size:
+            break
+        U = G[:, ok] / g[ok]  # (M, c) new orthonormal directions
+        scores = np.empty(ok.size)
+        for s0 in range(0, ok.size, chunk):
+            Uc = U[:, s0:s0 + chunk]
+            Ub = Uc.T.reshape(-1, n, b)
+            Ec = (e[:, None] - Uc * (e @ Uc)).T.reshape(-1, n, b)
+            scores[s0:s0 + chunk] = press(H[None] + Ub[..., :, None] * Ub[..., None, :], Ec)
+        i = int(np.argmin(scores))
+        c, u = int(ok[i]), U[:, i]
+        e = e - u * (u @ e)
+        Q = np.column_stack([Q, u])
+        ub = u.reshape(n, b)
+        H = H + ub[:, :, None] * ub[:, None, :]
+        path.append((names[cand[c]], float(scores[i])))
+        added.append(cand.pop(c))
+    values = np.array([p for _, p in path])
+    n_chosen = int(np.argmin(values)) if np.isfinite(values).any() else len(added)
+    chosen = always_keep & keep
+    chosen[added[:n_chosen]] = True
+    return chosen, path, n_chosen

@@ -6,6 +6,8 @@ The roll-pitch-yaw convention is URDF's: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -44,17 +46,20 @@ def elementary(kind: str, value: np.ndarray) -> np.ndarray:
 
 def rot_x(a: float) -> np.ndarray:
     """4x4 rotation about x by ``a`` rad."""
-    return elementary("Rx", [a])[0]
+    c, s = math.cos(a), math.sin(a)  # scalar path: these are called in solver inner loops
+    return np.array([[1.0, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
 
 
 def rot_y(a: float) -> np.ndarray:
     """4x4 rotation about y by ``a`` rad."""
-    return elementary("Ry", [a])[0]
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s, 0], [0, 1.0, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
 
 
 def rot_z(a: float) -> np.ndarray:
     """4x4 rotation about z by ``a`` rad."""
-    return elementary("Rz", [a])[0]
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]])
 
 
 def trans(xyz) -> np.ndarray:

@@ -254,3 +254,103 @@ def test_six_dof_probe_orientation_is_fitted_and_jacobian_exact(ur10e):
         Jn[:, k] = (fun(x + dx) - fun(x - dx)) / 2e-6
     scale = np.maximum(np.abs(Jn).max(axis=0), 1e-6)
     assert (np.abs(J - Jn).max(axis=0) / scale).max() < 1e-6
+
+
+def test_grouped_press_equals_explicit_leave_one_pose_out():
+    """The closed-form PRESS along the selection path = refitting without each pose."""
+    rng = np.random.default_rng(3)
+    n, b, P = 30, 3, 7
+    J = rng.normal(size=(n * b, P))
+    truth = np.array([1.0, -2.0, 0.5, 0.0, 0.0, 0.0, 0.0])
+    r = J @ truth + 0.3 * rng.normal(size=n * b)
+    rows = np.repeat(np.arange(n), b)
+    always = np.zeros(P, bool)
+    always[:2] = True
+    chosen, path, n_sel = observability.select_by_press(J, r, rows, np.ones(P, bool), always,
+                                                        [f"p{k}" for k in range(P)])
+
+    def explicit_press(cols):
+        loo = []
+        for i in range(n):
+            m = rows != i
+            x = np.linalg.lstsq(J[m][:, cols], r[m], rcond=None)[0]
+            loo.append(np.sum((r[~m] - J[~m][:, cols] @ x) ** 2))
+        return np.sqrt(np.mean(loo))
+
+    cols = [0, 1]
+    assert path[0][1] == pytest.approx(explicit_press(cols), rel=1e-9)
+    for name, press in path[1:]:
+        cols.append(int(name[1:]))
+        assert press == pytest.approx(explicit_press(cols), rel=1e-9)
+    # the real third column is chosen; the path's minimum is what is kept
+    assert chosen[2] and chosen[:2].all()
+    assert n_sel == int(np.argmin([p for _, p in path]))
+    assert chosen.sum() == 2 + n_sel
+
+
+def test_press_selection_keeps_what_matters_on_the_virtual_cell(ur10e, rigid_cell):
+    """50 poses, tracker noise: PRESS keeps every parameter with an effect above the noise, so
+    the validation error stays at the full fit's (within 2 %), never worse."""
+    _, tr, va = rigid_cell
+    allp = identify(ur10e, tr, "full", select=None)
+    sel = identify(ur10e, tr, "full", select="press")
+    auto = identify(ur10e, tr, "full")
+    assert auto.estimated == sel.estimated  # 50 poses < 20 per candidate: auto = press
+    assert sel.selection and sel.selection[0][0] == ""
+    v_all, v_sel = allp.evaluate(va)["rms_mm"], sel.evaluate(va)["rms_mm"]
+    assert v_sel < 1.02 * v_all
+    assert v_sel < 0.03  # the floor is ~0.016 mm
+    not_chosen = [k for k, why in sel.removed.items() if "PRESS" in why]
+    assert len(sel.estimated) + len(not_chosen) == len(allp.estimated)
+    with pytest.raises(calibkit.CalibkitError):
+        identify(ur10e, tr, "full", select="lasso")
+
+
+def test_explicit_parameter_subset(ur10e, rigid_cell):
+    _, tr, _ = rigid_cell
+    res = identify(ur10e, tr, "full", params=["shoulder_lift_joint.theta", "elbow_joint.a"],
+                   select=None)
+    assert [n for n in res.estimated if not n.startswith(("instrument", "target"))] == \
+        ["shoulder_lift_joint.theta", "elbow_joint.a"]
+    with pytest.raises(calibkit.CalibkitError, match="not estimated at level"):
+        identify(ur10e, tr, "offsets", params=["elbow_joint.a"])
+
+
+def test_closed_form_registration_recovers_frames_exactly(ur10e):
+    """Noise-free points on a known tool offset in a known instrument frame: the linear start
+    (general 3×3 matrix, projected onto SO(3)) recovers both to round-off in one round."""
+    from calibkit import se3
+    from calibkit.identify import closed_form_registration
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, size=(40, 6))
+    T = ur10e.fk(q)
+    inst2base = se3.matrix_from_xyz_rpy([2.0, -1.0, 0.3], [0.1, -0.2, 2.5])
+    t = np.array([0.01, -0.02, 0.15])
+    p_base = np.einsum("nij,j->ni", T[:, :3, :3], t) + T[:, :3, 3]
+    inv = se3.inverse(inst2base)
+    pts = (p_base @ inv[:3, :3].T + inv[:3, 3])[:, None, :]
+    T0, t0 = closed_form_registration(T, pts, max_iter=1)
+    assert np.allclose(T0, inst2base, atol=1e-9) and np.allclose(t0[0], t, atol=1e-9)
+
+
+def test_tiago_mocap_beats_figaroh_published_validation(shared_datasets):
+    """Real data (TIAGo, motion capture): train 11-30, validate 11-26 with the training frames
+    unchanged (FIGAROH's protocol). FIGAROH 1.0.2 published 4.87 / 4.23 / 3.22 mm."""
+    from calibkit.io import read_measurements
+
+    d = shared_datasets / "figaroh-tiago"
+    joints = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
+    model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=joints,
+                                tool_frame="wrist_ft_tool_link")
+    _, tr = read_measurements(d / "qualisys_2021-11-30_static_postures.csv", joint_names=joints)
+    _, va = read_measurements(d / "qualisys_2021-11-26_static_postures.csv", joint_names=joints)
+    tr, va = tr.with_points([0]), va.with_points([0])
+    val = {lv: identify(model, tr, lv).evaluate(va)["rms_mm"] for lv in ("frames", "offsets", "full")}
+    print(f"\nTIAGo validation RMS mm: {val} (FIGAROH 4.875 / 4.229 / 3.219 in the same protocol)")
+    assert val["frames"] < 4.88  # same 9 frame parameters: a tie (weights differ by < 5 %)
+    assert val["offsets"] < 4.229
+    assert val["full"] < 3.1
+    # every parameter PRESS did not choose says why
+    full = identify(model, tr, "full")
+    assert any("PRESS" in why for why in full.removed.values())

@@ -116,7 +116,7 @@ def test_identification_design_is_identifys_problem(ur10e, setup, design, cands)
     rng = np.random.default_rng(5)
     q = cands.q[:40]
     ms, _ = synthetic(ur10e, q, setup.instrument2base(), OFFSET, rng)
-    res = identify(ur10e, ms, "full")
+    res = identify(ur10e, ms, "full", select=None)  # every identifiable unknown, as designed
     assert res.estimated == design.names and set(res.removed) == set(design.removed)
     sd = np.sqrt(np.diag(design.covariance(q)))
     ratio = np.array([res.std[nm] for nm in design.names]) / sd
@@ -179,7 +179,7 @@ def test_forecast_matches_monte_carlo_identification(ur10e, setup, design, cands
     err, val = [], []
     for _ in range(40):
         ms, _ = synthetic(ur10e, q, inst, OFFSET, rng, joint_std=6e-6)
-        res = identify(ur10e, ms, "full")
+        res = identify(ur10e, ms, "full", select=None)
         hold, p_true = synthetic(ur10e, ws, inst, OFFSET, rng, joint_std=6e-6)
         T = ur10e.fk(ws)  # the error-free target at the commanded joints
         p_cmd = np.einsum("nij,j->ni", T[:, :3, :3], OFFSET) + T[:, :3, 3] - inst[:3, 3]
@@ -254,7 +254,7 @@ def test_plan_runs_on_the_virtual_cell(ur10e):
     plan = poses.plan_poses(ur10e, setup, "full", 25, n_candidates=1500, rng=rng)
     df = cell.measure_poses(plan.q)
     assert df["visible"].all(), df["reason"].tolist()
-    res = identify(ur10e, cell.measurement_set(df), "full")
+    res = identify(ur10e, cell.measurement_set(df), "full", select=None)
     assert res.estimated == plan.estimated
     s = json.loads(json.dumps(plan.summary()))
     assert s["n_poses"] == 25 and s["criterion_values"]["O1"] > 0
