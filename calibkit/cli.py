@@ -14,6 +14,7 @@
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
                       [--reregister-eval] [--select auto|press|none] [--json OUT.json]
+                      (--level a,b,c: several levels in one run, with a summary table)
 
 Subcommands live in :data:`SUBCOMMANDS`; add one with the :func:`subcommand` decorator (import
 heavy modules inside the ``run`` function so that ``calibkit --help`` stays fast)::
@@ -192,7 +193,9 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="training measurements (ipa, FIGAROH or "
                    "calibkit CSV)")
     p.add_argument("--eval", nargs="*", default=[], metavar="CSV", help="hold-out sets")
-    p.add_argument("--level", default="full", help="frames | offsets | full | full+compliance")
+    p.add_argument("--level", default="full",
+                   help="frames | offsets | full | full+compliance, or several comma-separated "
+                        "(e.g. frames,offsets,full: one table each and a summary)")
     p.add_argument("--points", choices=("first", "all"), default="first",
                    help="use the first target point only, or every point of the rigid body")
     p.add_argument("--reregister-eval", action="store_true",
@@ -209,7 +212,7 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
 @subcommand("identify", "identify a kinematic model from measurement files", _configure_identify)
 def _identify(args: argparse.Namespace) -> int:
     from calibkit.cell import atomic_write_json, to_jsonable
-    from calibkit.identify import format_table, identify_and_evaluate
+    from calibkit.identify import format_summary, format_table, identify_and_evaluate
     from calibkit.io import read_measurements
     from calibkit.kinematics import load_model
 
@@ -224,14 +227,22 @@ def _identify(args: argparse.Namespace) -> int:
 
     train = read(args.data)
     evals = {Path(p).name: read(p) for p in args.eval}
-    _, report = identify_and_evaluate(model, train, evals, level=args.level,
-                                      reregister_eval=args.reregister_eval,
-                                      payload_kg=args.payload_kg, robust=args.robust,
-                                      select=None if args.select == "none" else args.select)
-    report["model"] = {"source": str(args.model), "joints": model.joint_names}
-    print(format_table(report))
+    levels = [lv.strip() for lv in args.level.split(",") if lv.strip()]
+    reports = {}
+    for level in levels:
+        _, report = identify_and_evaluate(model, train, evals, level=level,
+                                          reregister_eval=args.reregister_eval,
+                                          payload_kg=args.payload_kg, robust=args.robust,
+                                          select=None if args.select == "none" else args.select)
+        report["model"] = {"source": str(args.model), "joints": model.joint_names}
+        reports[level] = report
+        print(format_table(report))
+        print()
+    if len(levels) > 1:
+        print(format_summary(reports))
     if args.json:
-        atomic_write_json(Path(args.json), to_jsonable(report, args.json))
+        out = reports[levels[0]] if len(levels) == 1 else {"levels": reports}
+        atomic_write_json(Path(args.json), to_jsonable(out, args.json))
         print(f"wrote {args.json}")
     return 0
 

@@ -875,6 +875,25 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
+def format_summary(reports: dict) -> str:
+    """One line per level of several :func:`identify_and_evaluate` reports: parameters, RMS of
+    every set (mm) and solve time, side by side."""
+    first = next(iter(reports.values()))
+    sets = list(first["sets"])
+    wd = min(max(len(nm) for nm in sets) + 2, 42)
+    head = f"{'level':<17}{'params':>7}" + "".join(f"{nm[-(wd - 2):]:>{wd}}" for nm in sets) + \
+        f"{'solve ms':>10}"
+    lines = [head]
+    nominal = first.get("nominal_sets", {})
+    lines.append(f"{'nominal':<17}{'':>7}" + "".join(
+        f"{nominal.get(nm, {}).get('rms_mm', float('nan')):>{wd}.3f}" for nm in sets))
+    for level, rep in reports.items():
+        lines.append(f"{level:<17}{rep['n_params']:>7d}" + "".join(
+            f"{rep['sets'][nm]['rms_mm']:>{wd}.3f}" for nm in sets)
+            + f"{rep['solve_seconds'] * 1e3:>10.1f}")
+    return "\n".join(lines)
+
+
 def cross_validate(model: KinematicModel, ms: MeasurementSet, level: str, k: int = 5,
                    seed: int = 0, **kw) -> dict:
     """k-fold cross-validation of a level on one measurement set (when no hold-out set exists).

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import types
+from pathlib import Path
 
+import pytest
+
+import calibkit
 from calibkit import cli
 from calibkit.cell import Cell
+from calibkit.cli import main
 
 
 def test_new_status_report(tmp_path, capsys):
@@ -117,3 +123,62 @@ def test_new_with_training_scenario(tmp_path, capsys):
     assert cli.main(["new", str(tmp_path / "u"), "--robot", "ur10e", "--scenario", "x"]) == 2
     assert "Unknown training scenario 'x'" in capsys.readouterr().err
     assert not (tmp_path / "u").exists()
+
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+def test_identify_on_the_sample_data_matches_the_api(tmp_path, capsys):
+    """`calibkit identify` prints the table and writes the JSON the issue specifies, with the
+    numbers of the Python API on the same files."""
+    from calibkit.identify import identify
+    from calibkit.io import read_measurements
+
+    fit, hold = SAMPLE / "ur10e_seed7_fit.csv", SAMPLE / "ur10e_seed7_holdout.csv"
+    out = tmp_path / "id.json"
+    rc = main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(hold),
+               "--level", "full", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "level full:" in text and "ur10e_seed7_holdout.csv" in text
+    rep = json.loads(out.read_text())
+    for key in ("level", "n_params", "params", "removed", "condition_number", "solve_seconds"):
+        assert key in rep
+    model = calibkit.load_model("ur10e")
+    _, tr = read_measurements(fit, joint_names=model.joint_names)
+    _, va = read_measurements(hold, joint_names=model.joint_names)
+    res = identify(model, tr.with_points([0]), "full")
+    ev = res.evaluate(va.with_points([0]))
+    assert rep["n_params"] == len(res.estimated)
+    assert rep["sets"]["ur10e_seed7_holdout.csv"]["rms_mm"] == pytest.approx(ev["rms_mm"], rel=1e-6)
+    assert rep["sets"]["ur10e_seed7_holdout.csv"]["n"] == 100
+    # a calibration, not a no-op: the hold-out error drops well below the nominal model's
+    assert ev["rms_mm"] < 0.2 * rep["nominal_sets"]["ur10e_seed7_holdout.csv"]["rms_mm"]
+
+
+def test_identify_several_levels_in_one_run(tmp_path, capsys):
+    fit, hold = SAMPLE / "ur10e_seed7_fit.csv", SAMPLE / "ur10e_seed7_holdout.csv"
+    out = tmp_path / "levels.json"
+    rc = main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(hold),
+               "--level", "frames,offsets,full", "--select", "none", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    summary = text[text.rindex("\nlevel ") + 1:]
+    assert [ln.split()[0] for ln in summary.splitlines()[1:5]] == \
+        ["nominal", "frames", "offsets", "full"]
+    levels = json.loads(out.read_text())["levels"]
+    rms = [levels[lv]["sets"]["ur10e_seed7_holdout.csv"]["rms_mm"] for lv in
+           ("frames", "offsets", "full")]
+    assert rms[0] > rms[1] > rms[2]
+    assert not any("PRESS" in why for why in levels["full"]["removed"].values())
+
+
+def test_identify_bad_input_is_exit_2_with_the_cause(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text((SAMPLE / "ur10e_seed7_fit.csv").read_text().replace("elbow_joint", "elbow"))
+    rc = main(["identify", "--model", "ur10e", "--data", str(bad)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error:") and "elbow_joint" in err
+    assert "Traceback" not in err
+    rc = main(["identify", "--model", "ur10e", "--data", str(SAMPLE / "ur10e_seed7_fit.csv"),
+               "--level", "fulll"])
+    assert rc == 2 and "fulll" in capsys.readouterr().err
