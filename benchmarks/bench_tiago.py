@@ -5,8 +5,10 @@ protocol: the training frames (base2mocap, marker offset) are applied unchanged 
 validation day. Position error norm of point 1, RMS in mm; solve time of each in the same run
 (calibkit: the whole ``identify`` call — registration start, rank test, PRESS parameter
 selection, LM, covariance;
-FIGAROH: ``solve()``). Then calibkit with all four hand points (the full 6-D pose FIGAROH
-discards), and with the validation frames re-registered (``--reregister-eval``).
+FIGAROH: ``solve()``), both with one BLAS thread (calibkit sets that itself, see
+``calibkit.threads``; FIGAROH is run under the same limit so that the ratio compares the
+methods, not the BLAS configuration). Then calibkit with all four hand points (the full 6-D
+pose FIGAROH discards), and with the validation frames re-registered (``--reregister-eval``).
 
 Run (FIGAROH from ``pip install -r benchmarks/requirements.txt``; without it only calibkit runs)::
 
@@ -21,6 +23,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from calibkit.identify import identify
 from calibkit.io import read_measurements
@@ -77,7 +81,8 @@ def main(argv=None) -> None:
     for level in ("frames", "offsets", "full"):
         res, t_ck, ev = calibkit_run(model, tr1, va1, level, args.repeats)
         if have_figaroh:
-            fig = run_figaroh(level, train_csv, val_csv, urdf, repeats=3)
+            with threadpool_limits(limits=1, user_api="blas"):  # same BLAS setting as calibkit
+                fig = run_figaroh(level, train_csv, val_csv, urdf, repeats=3)
             fp, ft, fv, fs = fig["n_params"], fig["train_rms_mm"], fig["val_rms_mm"], fig["solve_seconds"]
             ratio = f"{fs / t_ck:>9.1f}x"
         else:

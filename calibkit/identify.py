@@ -32,6 +32,7 @@ from calibkit import observability, se3
 from calibkit.errors import CalibkitError, DataError
 from calibkit.kinematics import KinematicModel, _cross, delta_transform
 from calibkit.measurements import MeasurementSet
+from calibkit.threads import small_problem
 
 LEVELS = ("frames", "offsets", "full", "full+compliance")
 INSTRUMENT_PARAMS = tuple(f"instrument.{p}" for p in ("x", "y", "z", "rx", "ry", "rz"))
@@ -375,6 +376,7 @@ def level_parameters(model: KinematicModel, level: str) -> list[str]:
     return [n for n in model.param_names if not n.startswith(("base.", "tool."))]
 
 
+@small_problem
 def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
              robust: str | None = None, rtol: float = 1e-6, max_nfev: int = 200,
              payload_kg: float = 0.0, payload_com=(0.0, 0.0, 0.0), compliance=None, outlier_sigma: float = 4.0,
@@ -760,14 +762,23 @@ def _so3_inverse_jacobians(phi: np.ndarray):
 
 
 def _combined_weights(e, w, std, n_params, warnings, what="position", unit="mm"):
-    """Weights 1/√(σ_i² + σ0²) with σ0² the residual variance the instrument does not explain."""
+    """Weights 1/√(σ_i² + σ0²) with σ0² the residual variance the instrument does not explain.
+
+    With several target points (w of shape (N, K, 3)), each point gets its own σ0: markers on
+    one rigid body differ in how well they are seen and how firmly they sit.
+    """
     r = e.reshape(w.shape) / w
-    dof = max(r.size - n_params, 1)
-    s0_2 = max(0.0, float(np.sum(r ** 2)) / dof - float(np.mean(std ** 2)))
-    if s0_2 <= 0.25 * float(np.mean(std ** 2)):
+    groups = [np.s_[:, k] for k in range(w.shape[1])] if w.ndim == 3 and w.shape[1] > 1 \
+        else [np.s_[...]]
+    s0_2 = np.zeros(std.shape)
+    for g in groups:
+        dof = max(r[g].size - n_params / len(groups), 1)
+        s0_2[g] = max(0.0, float(np.sum(r[g] ** 2)) / dof - float(np.mean(std[g] ** 2)))
+    if np.all(s0_2 <= 0.25 * float(np.mean(std ** 2))):
         return w
-    warnings.append(f"model {what} residual σ0 = {np.sqrt(s0_2) * 1e3:.3f} {unit} per axis "
-                    "exceeds the instrument's stated noise: weights combine both")
+    s0 = np.sqrt(np.unique(s0_2)) * 1e3
+    warnings.append(f"model {what} residual σ0 = {', '.join(f'{v:.3f}' for v in s0)} {unit} per "
+                    "axis exceeds the instrument's stated noise: weights combine both")
     return np.broadcast_to((1.0 / np.sqrt(std ** 2 + s0_2))[..., None], w.shape).copy()
 
 
@@ -894,6 +905,7 @@ def format_summary(reports: dict) -> str:
     return "\n".join(lines)
 
 
+@small_problem
 def cross_validate(model: KinematicModel, ms: MeasurementSet, level: str, k: int = 5,
                    seed: int = 0, **kw) -> dict:
     """k-fold cross-validation of a level on one measurement set (when no hold-out set exists).

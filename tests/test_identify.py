@@ -354,3 +354,28 @@ def test_tiago_mocap_beats_figaroh_published_validation(shared_datasets):
     # every parameter PRESS did not choose says why
     full = identify(model, tr, "full")
     assert any("PRESS" in why for why in full.removed.values())
+
+
+def test_identify_runs_with_one_blas_thread_and_restores_the_callers(ur10e, rigid_cell,
+                                                                      monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen = []
+    original = observability.covariance
+
+    def spy(*a, **k):
+        seen.append(blas_threads())
+        return original(*a, **k)
+
+    monkeypatch.setattr(observability, "covariance", spy)
+    _, tr, _ = rigid_cell
+    with threadpool_limits(limits=2, user_api="blas"):
+        identify(ur10e, tr, "offsets")
+        assert seen[-1] == {1}
+        assert blas_threads() == {2}
+        monkeypatch.setenv("CALIBKIT_BLAS_THREADS", "0")  # leave the BLAS alone
+        identify(ur10e, tr, "offsets")
+        assert seen[-1] == {2}
