@@ -90,6 +90,10 @@ def main(argv=None) -> None:
         print(f"{level:<9}{len(res.estimated):>6d} /{fp:>3d}{res.train['rms_mm']:>9.3f} /{ft:>6.3f}"
               f"{ev['rms_mm']:>11.3f} /{fv:>6.3f}{t_ck * 1e3:>11.1f} /{fs * 1e3:>7.1f}{ratio}"
               f"{PUBLISHED[level][1]:>15.2f}")
+    uni = {lv: identify(model, tr1, lv, weighting="uniform").evaluate(va1)["rms_mm"]
+           for lv in ("frames", "offsets", "full")}
+    print("\nwith FIGAROH's equal weights (weighting='uniform'), validation RMS mm: "
+          + ", ".join(f"{lv} {v:.3f}" for lv, v in uni.items()))
     res_all = identify(model, tr1, "full", select=None)
     res_sel = identify(model, tr1, "full")
     n_press = sum("PRESS" in why for why in res_sel.removed.values())

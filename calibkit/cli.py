@@ -13,7 +13,8 @@
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
-                      [--reregister-eval] [--select auto|press|none] [--json OUT.json]
+                      [--reregister-eval] [--select auto|press|none]
+                      [--weighting auto|instrument|uniform] [--json OUT.json]
                       (--level a,b,c: several levels in one run, with a summary table)
 
 Subcommands live in :data:`SUBCOMMANDS`; add one with the :func:`subcommand` decorator (import
@@ -206,6 +207,9 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                    help="parameter selection: fit only the parameters that lower the "
                         "leave-one-pose-out error (press), all identifiable ones (none), or "
                         "press when poses are few (auto, default)")
+    p.add_argument("--weighting", choices=("auto", "instrument", "uniform"), default="auto",
+                   help="residual weights: the instrument's stated σ combined with the model's "
+                        "residual level (auto, default), the stated σ alone, or equal")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
 
 
@@ -233,7 +237,8 @@ def _identify(args: argparse.Namespace) -> int:
         _, report = identify_and_evaluate(model, train, evals, level=level,
                                           reregister_eval=args.reregister_eval,
                                           payload_kg=args.payload_kg, robust=args.robust,
-                                          select=None if args.select == "none" else args.select)
+                                          select=None if args.select == "none" else args.select,
+                                          weighting=args.weighting)
         report["model"] = {"source": str(args.model), "joints": model.joint_names}
         reports[level] = report
         print(format_table(report))

@@ -843,7 +843,7 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
     """
     res = identify(model, train, level, **kw)
     nominal = identify(model, train, "frames", **{k: v for k, v in kw.items()
-                                                 if k in ("payload_kg", "payload_com")})
+                                                 if k in ("payload_kg", "payload_com", "weighting")})
     out = res.summary()
     name = train.source or "train"
     out["sets"] = {name: dict(res.train, role="train")}

@@ -351,6 +351,9 @@ def test_tiago_mocap_beats_figaroh_published_validation(shared_datasets):
     assert val["frames"] < 4.88  # same 9 frame parameters: a tie (weights differ by < 5 %)
     assert val["offsets"] < 4.229
     assert val["full"] < 3.1
+    # with FIGAROH's equal weights the frames fit is FIGAROH's own (4.8747 mm in its run)
+    assert identify(model, tr, "frames", weighting="uniform").evaluate(va)["rms_mm"] == \
+        pytest.approx(4.8747, abs=5e-4)
     # every parameter PRESS did not choose says why
     full = identify(model, tr, "full")
     assert any("PRESS" in why for why in full.removed.values())
