@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -54,34 +53,11 @@ def test_parameters_cell_reads_the_cell_from_the_environment(path):
 
 
 @pytest.fixture(scope="session")
-def notebook_run(virtual_cell, tmp_path_factory):
-    """Runs the notebooks in order over the session's virtual cell, each at most once.
-
-    ``run_through(path)`` runs every notebook up to ``path`` not yet run and returns
-    the seconds ``path`` took, or raises its own error. An earlier notebook's failure
-    is reported by that notebook's test only; the later ones still run.
-    """
-    out_dir = tmp_path_factory.mktemp("executed")
-    env = {"CALIBKIT_CELL": str(virtual_cell.path), "CALIBKIT_SMOKE": "1"}
-    outcome: dict[str, float | BaseException] = {}
-
-    def run_through(target: Path) -> float:
-        for path in NOTEBOOKS:
-            if path.name not in outcome:
-                t0 = time.perf_counter()
-                try:
-                    execute_notebook(path, out_dir / path.name, env=env)
-                    outcome[path.name] = time.perf_counter() - t0
-                except Exception as exc:  # reported by this notebook's own test
-                    outcome[path.name] = exc
-            if path == target:
-                result = outcome[path.name]
-                if isinstance(result, BaseException):
-                    raise result
-                return result
-        raise AssertionError(f"{target} is not one of the ordered notebooks")
-
-    return run_through
+def notebook_run(virtual_cell, notebook_runner):
+    """Runs the notebooks in order over the session's virtual cell, each at most once
+    (``run_through(path)``, see ``conftest.NotebookRunner``): an earlier notebook's failure
+    is reported by that notebook's test only; the later ones still run."""
+    return notebook_runner(virtual_cell).run_through
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
