@@ -4,7 +4,9 @@ Train on a random subset of series C (random poses), evaluate on the rest of C (
 same tracker placement: the fitted frames apply), and on series B (joint configurations) and D
 (ISO cubes), which were recorded in other sessions: their tracker and probe frames are
 re-registered (``reregister=True``: only instrument2base and the probe offset are refitted, the
-kinematics stay as identified). Position error norm of the T-Mac probe, mm. The baseline in the
+kinematics stay as identified). Then, for B and D, the frames and the joint offsets refitted on
+``--check`` poses of the session, on the nominal model and on the C calibration, against the
+session's own full calibration on those poses. Position error norm of the T-Mac probe, mm. The baseline in the
 same run is the nominal UR10 model with the same registration.
 
 Run::
@@ -37,6 +39,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--check", type=int, default=40,
+                    help="poses of sessions B and D used to refit the frames / joint offsets")
     args = ap.parse_args(argv)
     d = _data_dir()
     if not d.exists():
@@ -65,6 +69,34 @@ def main(argv=None) -> None:
               + "".join(f"{c['rms_mm']:>8.3f} ({c['max_mm']:4.2f})" for c in cols))
         print(f"{'  ratio to nominal':<35}"
               + "".join(f"{c['rms_mm'] / b['rms_mm']:>15.2f}" for c, b in zip(cols, base)))
+    # Sessions B and D: re-registering the frames is not enough (D gets worse than nominal).
+    # Re-identifying the joint offsets too, on a few of the session's own poses, on top of the
+    # C calibration: if the geometry transfers and only the zeros moved between sessions
+    # (re-mastering, encoder re-homing), this recovers most of the calibration.
+    print(f"\nother sessions: frames (+ joint offsets) refitted on {args.check} poses of the "
+          "session, RMS (max) mm on the session's other poses")
+    print(f"{'model':<26}{'refit':<18}{'B':>15}{'D':>15}")
+    rng = np.random.default_rng(args.seed + 1)
+    splits = {}
+    for name, S in (("B", B), ("D", D)):
+        p = rng.permutation(S.n_poses)
+        splits[name] = (S.subset(p[:args.check]), S.subset(p[args.check:]))
+    rows = [("nominal", model, "frames"), ("nominal", model, "offsets"),
+            ("C calibration (full)", res.model, "frames"),
+            ("C calibration (full)", res.model, "offsets")]
+    for label, start, lv in rows:
+        cells = []
+        for name in ("B", "D"):
+            fit, other = splits[name]
+            ev = identify(start, fit, lv).evaluate(other)
+            cells.append(f"{ev['rms_mm']:>8.3f} ({ev['max_mm']:4.2f})")
+        print(f"{label:<26}{lv + ' refit':<18}" + "".join(cells))
+    own = []
+    for name in ("B", "D"):
+        fit, other = splits[name]
+        own.append(identify(model, fit, "full").evaluate(other))
+    print(f"{'nominal':<26}{'full, own session':<18}"
+          + "".join(f"{ev['rms_mm']:>8.3f} ({ev['max_mm']:4.2f})" for ev in own))
 
 
 if __name__ == "__main__":
