@@ -149,7 +149,10 @@ def calibration(cell):
 # ---------------------------------------------------------------------- views for the notebook
 def observability_table(res) -> pd.DataFrame:
     """Condition number, observability indices and extreme singular values of a result."""
-    rows = {"parameters estimated": len(res.estimated), "removed": len(res.removed),
+    n_press = sum("PRESS" in why for why in res.removed.values())
+    rows = {"parameters estimated": len(res.estimated),
+            "removed (unobservable)": len(res.removed) - n_press,
+            "not fitted (PRESS selection)": n_press,
             "condition number": res.condition_number,
             "largest singular value": float(res.singular_values.max()),
             "smallest singular value": float(res.singular_values.min())}
@@ -160,6 +163,33 @@ def observability_table(res) -> pd.DataFrame:
 def removed_table(res) -> pd.DataFrame:
     """Parameters not identified, with the reason of each."""
     return pd.DataFrame({"reason": res.removed}).rename_axis("parameter")
+
+
+def selection_figure(res):
+    """The PRESS forward path: leave-one-pose-out error as parameters are added, the chosen
+    set marked (None when the fit did not select, e.g. many poses or ``select=None``)."""
+    if not res.selection:
+        return None
+    from calibkit.plots import pyplot
+
+    plt = pyplot()
+    names = [nm for nm, _ in res.selection]
+    press = np.array([v for _, v in res.selection])
+    n_kept = len(res.estimated) - sum(1 for nm in res.estimated
+                                      if nm.startswith(("instrument.", "target")))
+    k_best = int(np.argmin(press))
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    ax.plot(np.arange(len(press)), press / press[0], "o-", ms=4)
+    ax.axvline(k_best, color="tab:green", ls="--", label=f"chosen: {k_best} parameters")
+    ax.set_xticks(np.arange(len(press)))
+    ax.set_xticklabels(["frames only"] + names[1:], rotation=70, ha="right", fontsize=7)
+    ax.set_ylabel("leave-one-pose-out error\n(relative to frames only)")
+    ax.set_title(f"Parameter selection by PRESS on the training poses ({n_kept} model "
+                 f"parameters fitted)")
+    ax.legend()
+    fig.tight_layout()
+    plt.close(fig)
+    return fig
 
 
 def parameter_table(res) -> pd.DataFrame:

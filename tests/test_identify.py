@@ -382,3 +382,17 @@ def test_identify_runs_with_one_blas_thread_and_restores_the_callers(ur10e, rigi
         monkeypatch.setenv("CALIBKIT_BLAS_THREADS", "0")  # leave the BLAS alone
         identify(ur10e, tr, "offsets")
         assert seen[-1] == {2}
+
+
+def test_selection_views(ur10e, rigid_cell):
+    from calibkit import identify_step
+
+    _, tr, _ = rigid_cell
+    sel = identify(ur10e, tr, "full")
+    fig = identify_step.selection_figure(sel)
+    assert fig is not None and len(fig.axes[0].lines[0].get_xdata()) == len(sel.selection)
+    table = identify_step.observability_table(sel)["value"]
+    n_press = sum("PRESS" in why for why in sel.removed.values())
+    assert table["not fitted (PRESS selection)"] == n_press
+    assert table["removed (unobservable)"] == len(sel.removed) - n_press
+    assert identify_step.selection_figure(identify(ur10e, tr, "full", select=None)) is None

@@ -59,7 +59,8 @@ def identify_section(cell, result) -> Markup:
                        f"{fmt(goal, 'mm')}"))
     removed = d.get("removed", {})
     if removed:
-        out.append("\nParameters not identified (unobservable from these poses, kept at nominal):\n\n")
+        out.append("\nParameters not identified, kept at nominal (unobservable from these poses, "
+                   "or not lowering the leave-one-pose-out error on the training poses):\n\n")
         out.append(table(["Parameter", "Reason"],
                          [(describe_param(k), r.split(": ", 1)[-1]) for k, r in removed.items()],
                          columns="(auto, 1fr)"))
