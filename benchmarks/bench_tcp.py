@@ -34,6 +34,7 @@ from calibkit import tcp as T
 from calibkit.identify import identify
 from calibkit.kinematics import load_model
 from calibkit.sim import VirtualCell
+from calibkit.sim.touch import TouchOperator, VirtualFixture, VirtualWorld
 
 TOOL = se3.matrix_from_xyz_rpy([0.012, -0.008, 0.185], np.radians([0.0, 20.0, 0.0]))
 POINT = np.array([-0.70, -0.25, 0.30])
@@ -52,13 +53,13 @@ def setup(seed: int):
 
 
 def tcp_runs(vc, cm, reps, n_touches=6, tilt=45.0, jog=0.1e-3, seed=0, sweep=True):
-    truth_op = T.TouchOperator(vc, TOOL, cm, jog_sigma=0.0)
+    truth_op = TouchOperator(vc, TOOL, cm, jog_sigma=0.0)
     truth = truth_op.effective_truth(POINT, T.touch_orientations(
         12, tilt_deg=35, spin_deg=140, rng=np.random.default_rng(999)))
     t_eff = truth["tcp2flange"][:3, 3]
     out = {"err": [], "std": [], "phys": [], "sweep": [], "gain": [], "min_angle": []}
     for r in range(reps):
-        op = T.TouchOperator(vc, TOOL, cm, jog_sigma=jog, rng=np.random.default_rng([seed, r]))
+        op = TouchOperator(vc, TOOL, cm, jog_sigma=jog, rng=np.random.default_rng([seed, r]))
         R = T.touch_orientations(n_touches, tilt_deg=tilt, rng=np.random.default_rng([seed, r, 1]))
         q = op.touches(POINT, R)
         with warnings.catch_warnings():
@@ -131,7 +132,7 @@ def part3(vc, cm, reps):
     print("\n3a. tracker2world from 7 reference nests (CAD, 20 um manufacturing error) vs truth")
     errs, nest_err, stds = [], [], []
     for r in range(reps):
-        world = F.VirtualWorld.default(np.random.default_rng([7, r]))
+        world = VirtualWorld.default(np.random.default_rng([7, r]))
         est = F.register_points(world.measure_nests(vc.tracker), world.nests_world,
                                 "tracker2world",
                                 sigma=float(np.hypot(vc.tracker.sigma(3.0), world.nest_sigma)))
@@ -148,8 +149,8 @@ def part3(vc, cm, reps):
           f"{np.sqrt(np.mean(np.square(errs))) / np.mean(stds):.2f})")
     print("\n3b. 3-point work-object frame vs touch noise (calibrated model, marks 250 x 180 mm); "
           "error vs the same frame taught with no jog error")
-    fx = F.VirtualFixture(se3.trans([-0.85, -0.35, 0.12]) @ se3.rot_z(np.radians(15)))
-    op0 = T.TouchOperator(vc, TOOL, cm, jog_sigma=0.0)
+    fx = VirtualFixture(se3.trans([-0.85, -0.35, 0.12]) @ se3.rot_z(np.radians(15)))
+    op0 = TouchOperator(vc, TOOL, cm, jog_sigma=0.0)
     X = TOOL  # taught frames are compared with each other: the TCP used cancels
     ref = op0.teach_wobj(fx, tcp2flange_fit=X, point_sigma=1e-6)
     print(f"{'jog um':>7} {'origin err':>11} {'pred 1s':>8} {'ratio':>6} {'rot err deg':>12} "
@@ -157,7 +158,7 @@ def part3(vc, cm, reps):
     for jog in (0.02e-3, 0.05e-3, 0.1e-3, 0.2e-3):
         pe, re, ps, rs = [], [], [], []
         for r in range(reps):
-            op = T.TouchOperator(vc, TOOL, cm, jog_sigma=jog, rng=np.random.default_rng([3, r]))
+            op = TouchOperator(vc, TOOL, cm, jog_sigma=jog, rng=np.random.default_rng([3, r]))
             w = op.teach_wobj(fx, tcp2flange_fit=X, point_sigma=jog)
             pe.append(np.linalg.norm(w.T[:3, 3] - ref.T[:3, 3]) * 1e3)
             re.append(np.degrees(np.linalg.norm(Rotation.from_matrix(

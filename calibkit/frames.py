@@ -28,8 +28,9 @@ Methods
   plane) used for user / work-object frames and for a base frame touched with a calibrated TCP.
 - :class:`FrameChain` — composition along world → base → work object → TCP with the error
   budget per link (:meth:`FrameChain.budget`).
-- :class:`VirtualFixture` and :func:`portability_check` — the virtual cell's fixture that can be
-  moved, for the "re-teach only the work object" demonstration.
+- :func:`portability_check` — the "re-teach only the work object" demonstration on a fixture
+  that can be moved (the virtual cell's is :class:`calibkit.sim.touch.VirtualFixture`; the
+  virtual world and operator live in :mod:`calibkit.sim.touch` too).
 """
 
 from __future__ import annotations
@@ -47,8 +48,7 @@ from calibkit.errors import CalibkitError, DataError
 __all__ = [
     "FrameEstimate", "FrameChain", "FrameWarning", "adjoint", "exp6", "log6", "hat",
     "check_frame", "umeyama", "register_points", "base_from_tracker", "frame_from_3_points",
-    "frame_from_points_touched", "unit_hint", "teaching_chain", "VirtualWorld", "VirtualFixture",
-    "portability_check",
+    "frame_from_points_touched", "unit_hint", "teaching_chain", "portability_check",
 ]
 
 
@@ -845,134 +845,7 @@ def _compose_loose(a: FrameEstimate, b: FrameEstimate) -> FrameEstimate:
     return FrameEstimate("x2x", a.T @ b.T, Ad @ a.cov @ Ad.T + b.cov)
 
 
-# ----------------------------------------------------------------------------- virtual world
-class VirtualWorld:
-    """The virtual cell's world (CAD) frame: where the robot base really stands, and reference
-    nests whose world coordinates come from the cell drawing.
-
-    Parameters
-    ----------
-    base2world : (4, 4) array_like
-        True pose of the robot base in the world (truth; unknown to the fits).
-    nests_world : (K, 3) array_like
-        Reference nests in world/CAD coordinates, m. The first three are the table marks used by
-        the 3-point method (origin, +X, +XY), the rest floor/pillar nests for the tracker.
-    rng : numpy.random.Generator
-        Draws the nests' manufacturing error (their true positions differ from the drawing).
-    nest_sigma : float
-        σ per axis of that error, m (20 µm).
-    """
-
-    def __init__(self, base2world, nests_world, rng: np.random.Generator,
-                 nest_sigma: float = 20e-6):
-        self.base2world = check_frame(base2world, "VirtualWorld.base2world").copy()
-        self.nests_world = np.asarray(nests_world, float).reshape(-1, 3)
-        self.nest_sigma = float(nest_sigma)
-        self._true_world = self.nests_world + rng.normal(0.0, nest_sigma, self.nests_world.shape)
-
-    @classmethod
-    def default(cls, rng: np.random.Generator, work_point=None) -> "VirtualWorld":
-        """A robot on a 750 mm pedestal at world (1.5, 0.8), turned 160°, with a table in front
-        and four floor nests.
-
-        The table's marks (origin, +X and +Y 400 mm away along the world axes, world
-        coordinates rounded to the millimetre as on a drawing) sit near ``work_point`` (in base,
-        m; default: in front of a UR10e, table at z = 0.95 m in the world).
-        """
-        B = se3.trans([1.5, 0.8, 0.75]) @ se3.rot_z(np.radians(160.0))
-        if work_point is None:
-            o = np.array([2.0, 0.6, 0.95])
-        else:
-            ob = np.asarray(work_point, float) + [0.06, 0.18, -0.13]
-            o = np.round(B[:3, :3] @ ob + B[:3, 3], 3)
-        nests = [o, o + [0.4, 0.0, 0.0], o + [0.0, 0.4, 0.0],
-                 [0.5, -0.5, 0.0], [3.5, -0.5, 0.0], [3.5, 2.5, 0.0], [0.5, 2.5, 0.3]]
-        return cls(B, nests, rng)
-
-    @property
-    def world2base(self) -> np.ndarray:
-        return se3.inverse(self.base2world)
-
-    def nests_in_base(self) -> np.ndarray:
-        """True nest positions in the robot base (truth), (K, 3) m."""
-        W = self.world2base
-        return self._true_world @ W[:3, :3].T + W[:3, 3]
-
-    def measure_nests(self, tracker) -> np.ndarray:
-        """Measure every nest with a :class:`calibkit.sim.LaserTracker` (SMR turned towards the
-        tracker); returns the points in the tracker frame (K, 3), m (NaN on drop-out)."""
-        out = []
-        head = tracker.tracker2base[:3, 3]
-        for p in self.nests_in_base():
-            z = head - p
-            z /= np.linalg.norm(z)
-            x = np.cross([0.0, 0.0, 1.0], z)
-            x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0, 0])
-            T = np.eye(4)
-            T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-            T[:3, 3] = p
-            out.append(tracker.measure(T).position)
-        return np.array(out)
-
-    def table2world(self) -> np.ndarray:
-        """The table frame of the drawing (marks 1–3: origin, +X, +XY) in world, exact CAD."""
-        n = self.nests_world
-        return _frame_axes(n[0], n[1], n[2])
-
-
-# ----------------------------------------------------------------------------- virtual fixture
-class VirtualFixture:
-    """A fixture (work piece holder) in the virtual cell, with three frame marks and features.
-
-    The fixture's own frame has its origin at the first mark, +X through the second and the
-    third mark on +Y (marks at right angles, ``spacing`` apart), Z up. ``features`` are program
-    points (e.g. weld or pick points) on the fixture, in the fixture's frame. Its pose in the
-    robot's base, ``fixture2base``, is the truth (for the demonstration and tests only); the
-    robot only ever touches the marks.
-
-    Parameters
-    ----------
-    fixture2base : (4, 4) array_like
-        True pose, m.
-    spacing : (2,) tuple
-        Distance of the +X and +Y marks from the origin mark, m.
-    features : (K, 3) array_like, optional
-        Feature points in the fixture frame, m (default: 5 points on the top face).
-    """
-
-    def __init__(self, fixture2base, spacing=(0.25, 0.18), features=None):
-        self.fixture2base = check_frame(fixture2base, "VirtualFixture.fixture2base").copy()
-        sx, sy = spacing
-        self.marks = np.array([[0.0, 0.0, 0.0], [sx, 0.0, 0.0], [0.0, sy, 0.0]])
-        if features is None:
-            features = [[0.05, 0.04, 0.0], [0.20, 0.03, 0.0], [0.12, 0.09, 0.0],
-                        [0.04, 0.15, 0.0], [0.21, 0.14, 0.0]]
-        self.features = np.asarray(features, float).reshape(-1, 3)
-
-    def marks_in_base(self) -> np.ndarray:
-        """True mark positions in base, (3, 3) m (origin, +X, +Y)."""
-        T = self.fixture2base
-        return self.marks @ T[:3, :3].T + T[:3, 3]
-
-    def features_in_base(self) -> np.ndarray:
-        """True feature positions in base, (K, 3) m."""
-        T = self.fixture2base
-        return self.features @ T[:3, :3].T + T[:3, 3]
-
-    def moved(self, shift=(0.010, 0.0, 0.0), angle_deg: float = 1.0, axis="z") -> "VirtualFixture":
-        """The same fixture bumped by ``shift`` (m, in base) and rotated ``angle_deg`` about its
-        own ``axis`` (a knocked fixture: 10 mm and 1° by default)."""
-        T = self.fixture2base.copy()
-        R = Rotation.from_euler(axis, angle_deg, degrees=True).as_matrix()
-        T[:3, :3] = T[:3, :3] @ R
-        T[:3, 3] = T[:3, 3] + np.asarray(shift, float)
-        out = VirtualFixture(T, features=self.features)
-        out.marks = self.marks.copy()
-        return out
-
-
-def portability_check(teach_wobj, touch, land, fixture: VirtualFixture,
-                      moved: VirtualFixture) -> dict:
+def portability_check(teach_wobj, touch, land, fixture, moved) -> dict:
     """Re-teach only the work object and check every taught point comes back.
 
     The program's points are taught by touching the fixture's features and stored in the work
@@ -982,16 +855,16 @@ def portability_check(teach_wobj, touch, land, fixture: VirtualFixture,
 
     Parameters
     ----------
-    teach_wobj : callable(VirtualFixture) -> FrameEstimate
+    teach_wobj : callable(fixture) -> FrameEstimate
         Touches the fixture's three marks and returns ``wobj2base`` (e.g.
-        :meth:`calibkit.tcp.TouchOperator.teach_wobj`).
+        :meth:`calibkit.sim.touch.TouchOperator.teach_wobj`).
     touch : callable((K, 3) true points in base) -> (K, 3) taught points in base
         Touches each point and returns the controller's TCP position (model and TCP) there.
     land : callable((K, 3) points in base) -> (K, 3) true tip positions in base
         Drives the robot's TCP to the given points (through the controller's model and TCP) and
-        returns where the true tip lands (e.g. :meth:`calibkit.tcp.TouchOperator.land`).
-    fixture, moved : VirtualFixture
-        Before and after the move.
+        returns where the true tip lands (e.g. :meth:`calibkit.sim.touch.TouchOperator.land`).
+    fixture, moved : calibkit.sim.touch.VirtualFixture
+        Before and after the move (anything with ``features_in_base()``, (K, 3) m).
 
     Returns
     -------

@@ -15,6 +15,7 @@ from calibkit import se3
 from calibkit import tcp as T
 from calibkit.errors import CalibkitError, DataError
 from calibkit.sim import VirtualCell
+from calibkit.sim.touch import TouchOperator, VirtualFixture, VirtualWorld
 
 
 def random_frame(rng, scale=1.0):
@@ -222,7 +223,7 @@ def cell_and_operator():
     vc = VirtualCell(model, seed=11)
     vc.warm_up()
     tool = se3.matrix_from_xyz_rpy([0.0, 0.01, 0.16], [0.0, 0.0, 0.0])
-    op = T.TouchOperator(vc, tool, model, jog_sigma=0.05e-3, rng=np.random.default_rng(3))
+    op = TouchOperator(vc, tool, model, jog_sigma=0.05e-3, rng=np.random.default_rng(3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", T.TcpWarning)
         q = op.touches([-0.70, -0.25, 0.30], T.touch_orientations(6))
@@ -234,7 +235,7 @@ def test_base_frame_from_the_tracker_within_the_tracker_and_robot_accuracy(cell_
     """World nests (CAD) and the SMR on the flange, measured by the virtual tracker: tracker2world
     within tens of µm of the truth, and the nominal robot's base in world within its accuracy."""
     vc, op, fit = cell_and_operator
-    world = F.VirtualWorld.default(np.random.default_rng(1))
+    world = VirtualWorld.default(np.random.default_rng(1))
     t2w = F.register_points(world.measure_nests(vc.tracker), world.nests_world, "tracker2world",
                             sigma=15e-6)
     truth_t2w = world.base2world @ vc.tracker.tracker2base
@@ -256,7 +257,7 @@ def test_portability_reteaching_the_work_object_brings_every_point_back(cell_and
     work object (3 touches) brings every taught point back within a few tenths of a mm."""
     vc, op, fit = cell_and_operator
     R = T.touch_orientations(1)[0]
-    fx = F.VirtualFixture(se3.trans([-0.85, -0.35, 0.12]) @ se3.rot_z(np.radians(15)))
+    fx = VirtualFixture(se3.trans([-0.85, -0.35, 0.12]) @ se3.rot_z(np.radians(15)))
     X = fit.tcp2flange
     out = F.portability_check(lambda f: op.teach_wobj(f, tcp2flange_fit=X),
                               lambda P: op.controller_points(op.touch_points(P, R), X),
@@ -283,7 +284,8 @@ def test_full_step_result_compiles_into_the_report(tmp_path, cell_and_operator):
     w = F.frame_from_3_points([0, 0, 0], [0.3, 0, 0], [0, 0.2, 0], point_sigma=1e-4)
     chain = F.FrameChain([F.FrameEstimate("base2world", np.eye(4), np.eye(6) * 1e-8), w,
                           F.FrameEstimate("tcp2wobj", se3.trans([0.1, 0.1, 0]))])
-    rec = T.result_record(fit, model=op.model, frames={"wobj2base": w}, budget=chain.budget(),
+    cm = T.ControllerModel(op.model.model)  # the nominal model the operator's controller runs
+    rec = T.result_record(fit, model=cm, frames={"wobj2base": w}, budget=chain.budget(),
                           sweep={"sweep_mm": 0.05}, tolerances=cell.tolerances,
                           portability={"before_max_mm": 0.1, "not_reteached_max_mm": 9.0,
                                        "reteached_max_mm": 0.15, "shift_mm": 10.0,

@@ -20,6 +20,7 @@ from calibkit.scenarios import SCENARIOS, apply_scenario
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.dynamics import FTSensor, demo_tool, measure_static_wrenches
 from calibkit.sim.tool import declared_tool
+from calibkit.sim.touch import TouchOperator
 
 SEED = 7
 
@@ -126,7 +127,7 @@ TOOL = se3.matrix_from_xyz_rpy([0.012, -0.008, 0.185], np.radians([0.0, 20.0, 0.
 
 
 def _touches(vc, ur10e):
-    op = tcp.TouchOperator(vc, TOOL, ur10e, jog_sigma=0.05e-3, rng=np.random.default_rng(1))
+    op = TouchOperator(vc, TOOL, ur10e, jog_sigma=0.05e-3, rng=np.random.default_rng(1))
     q = op.touches(op.default_point(), tcp.touch_orientations(6, tilt_deg=45))
     F = ur10e.fk(q)
     return F, tcp.tcp_from_touches(F)

@@ -13,6 +13,7 @@ from calibkit import se3
 from calibkit import tcp as T
 from calibkit.errors import DataError
 from calibkit.sim import SimConfig, VirtualCell
+from calibkit.sim.touch import TouchOperator
 
 TOOL = se3.matrix_from_xyz_rpy([0.012, -0.008, 0.185], np.radians([0.0, 20.0, 0.0]))
 POINT = np.array([-0.70, -0.25, 0.30])
@@ -40,7 +41,7 @@ def ur10e():
 @pytest.fixture(scope="module")
 def perfect_operator(ur10e):
     cell = VirtualCell(ur10e, seed=3, config=PERFECT)
-    return T.TouchOperator(cell, TOOL, ur10e, jog_sigma=0.1e-3, rng=np.random.default_rng(1))
+    return TouchOperator(cell, TOOL, ur10e, jog_sigma=0.1e-3, rng=np.random.default_rng(1))
 
 
 # ------------------------------------------------------------------ the position fit

@@ -106,7 +106,7 @@ class VirtualCell:
         return d / v + v / a if d > v * v / a else 2.0 * np.sqrt(d / a)
 
     def _move(self, q_cmd) -> np.ndarray:
-        dt = self.move_time(self.robot._cmd, q_cmd)
+        dt = self.move_time(self.robot.command, q_cmd)
         self.wait(dt)
         return self.robot.move_to(q_cmd)
 
@@ -161,7 +161,7 @@ class VirtualCell:
         q_cmd = self._check_poses(q_cmd)
         for i, q in enumerate(q_cmd):  # refuse the whole plan before moving, like a controller
             try:
-                self.robot._check_cmd(q)
+                self.robot.check_command(q)
             except DataError as e:
                 raise DataError(e.what, where=f"pose {i}, {e.where}", fix=e.fix) from None
         rows, q_true, t2b = [], [], []

@@ -213,7 +213,7 @@ class TrueDynamics:
         self._jid = [model.getJointId(name) for name in robot.joint_names]
         self._iq = [model.joints[j].idx_q for j in self._jid]
         self._iv = [model.joints[j].idx_v for j in self._jid]
-        self._tool_jid = robot._tool_jid
+        self._tool_jid = robot.tool_joint_id
         # ---- link errors as dynamic-parameter differences (payload excluded)
         bare = self._bare_inertias()
         self.link_deltas = []
@@ -259,7 +259,7 @@ class TrueDynamics:
         for jid in self._jid:
             I = r.model.inertias[jid].copy()
             if jid == self._tool_jid and r.payload_kg > 0:
-                pl = r.model.frames[r._tool_fid].placement.act(
+                pl = r.model.frames[r.tool_frame_id].placement.act(
                     pin.Inertia(r.payload_kg, r.payload_com, r.payload_inertia))
                 I = pin.Inertia.FromDynamicParameters(_phi(I) - _phi(pl))
             out.append(I)
@@ -268,7 +268,7 @@ class TrueDynamics:
     def _default_rating(self, rng) -> np.ndarray:
         model = self.robot.model.copy()
         data = model.createData()
-        f = model.frames[self.robot._tool_fid]
+        f = model.frames[self.robot.tool_frame_id]
         model.inertias[f.parentJoint] = model.inertias[f.parentJoint] + f.placement.act(
             pin.Inertia(self.config.rated_payload_kg, np.array([0, 0, 0.1]), np.eye(3) * 0.02))
         r = self.robot
@@ -590,7 +590,7 @@ def measure_static_wrenches(cell, sensor: FTSensor, q_cmd, samples: int = 100,
     rows = []
     for i, q in enumerate(q_cmd):
         try:
-            cell.robot._check_cmd(q)
+            cell.robot.check_command(q)
             cell.wait(cell.move_time(cell.robot.reading(), q))
             cell.robot.move_to(q)
         except DataError as e:

@@ -384,7 +384,39 @@ class TrueRobot:
         out[m] = np.round(theta[m] / res[m]) * res[m]
         return out
 
-    def _check_cmd(self, q_cmd) -> np.ndarray:
+    @property
+    def tool_frame_id(self) -> int:
+        """Index of the tool frame (``"tool"``) in the true pinocchio model (:attr:`model`)."""
+        return self._tool_fid
+
+    @property
+    def tool_joint_id(self) -> int:
+        """Index of the joint that carries the tool frame in the true pinocchio model."""
+        return self._tool_jid
+
+    @property
+    def command(self) -> np.ndarray:
+        """The last joint command (encoder readings), rad / m, shape (n,)."""
+        return self._cmd.copy()
+
+    def check_command(self, q_cmd) -> np.ndarray:
+        """Validate a joint command as the controller does before moving.
+
+        Parameters
+        ----------
+        q_cmd : (n,) array_like
+            Commanded joint readings, rad (revolute) or m (prismatic).
+
+        Returns
+        -------
+        (n,) array
+            The command as floats.
+
+        Raises
+        ------
+        DataError
+            Wrong shape, not finite, or outside the joint limits (naming the joint).
+        """
         q = np.asarray(q_cmd, dtype=float)
         if q.shape != (self.n,):
             raise DataError(f"Joint command has shape {q.shape}, expected ({self.n},).",
@@ -420,7 +452,7 @@ class TrueRobot:
         DataError
             Command of the wrong shape, not finite or outside the joint limits.
         """
-        q_cmd = self._check_cmd(q_cmd)
+        q_cmd = self.check_command(q_cmd)
         self._apply_thermal()
         step = q_cmd - self._cmd
         self._direction = np.where(step > 0, 1.0, np.where(step < 0, -1.0, self._direction))
