@@ -449,7 +449,7 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
                       seed: int = 0, center=None, base_frequency_hz: float | None = None,
                       harmonics: int | None = None, periods: int | None = None,
                       max_iter: int | None = None, n_starts: int | None = None,
-                      n_eval: int | None = None) -> ExcitationDesign:
+                      n_eval: int | None = None, progress: bool = False) -> ExcitationDesign:
     """Optimise a Fourier excitation trajectory for payload identification.
 
     Parameters
@@ -469,6 +469,9 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
     base_frequency_hz, harmonics, periods, max_iter, n_starts, n_eval
         Override the preset: fundamental (Hz), harmonics per joint, periods to run, SLSQP
         iterations per start, random restarts, regressor samples per period.
+    progress : bool
+        Show a progress bar over the optimisation starts (:func:`calibkit.notebook.progress_bar`;
+        silent in CI and smoke mode): each is an SLSQP run of seconds.
 
     Returns
     -------
@@ -565,7 +568,11 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
             ok = np.all(zfun(x) >= -1e-9)
         return bool(ok)
 
+    from calibkit.notebook import progress_bar
+
     best_x, best_f, first_f, history, iters = None, np.inf, None, [], 0
+    bar = progress_bar(int(opts["n_starts"]), "excitation design (optimisation starts)",
+                       enabled=progress)
     for start in range(int(opts["n_starts"])):
         # random coefficients with the rest constraints, scaled into the limits
         x = np.concatenate([rng.normal(0, 1, 2 * n * L), q_center])
@@ -608,6 +615,8 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
         if fs < best_f:
             best_x, best_f = xs, fs
         history.append(float(np.exp(best_f)))
+        bar.update(1)
+    bar.close()
     a, b, q0 = _unpack(best_x, n, L)
     traj = FourierTrajectory(f, a, b, q0, int(opts["periods"]))
     # the constraints were imposed on a grid: shrink the amplitudes if a denser check objects

@@ -396,7 +396,8 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
     q_cmd : (N, n) array
         Joint commands, rad / m.
     progress : bool
-        Print a progress line to stderr.
+        Show a progress bar over the images (:func:`calibkit.notebook.progress_bar`; silent
+        in CI and smoke mode): rendering takes ~0.7 s per 1280×960 image.
 
     Returns
     -------
@@ -405,13 +406,13 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
         ``flange2base`` (N, 4, 4) true flange poses (pinocchio truth), ``target2cam``
         (N, 4, 4) true board poses, ``q_true`` (N, n).
     """
-    import sys
-
     from calibkit.handeye import HandEyeSession
+    from calibkit.notebook import progress_bar
 
     q_cmd = np.asarray(q_cmd, dtype=float).reshape(-1, len(cell.joint_names))
     readings, images, F, C, qt = [], [], [], [], []
-    for i, q in enumerate(q_cmd):
+    bar = progress_bar(len(q_cmd), "rendering hand-eye images", enabled=progress)
+    for q in q_cmd:
         df = cell.measure_poses(q[None])
         readings.append(df[cell.joint_names].to_numpy(float)[0])
         images.append(rig.camera.capture())
@@ -419,9 +420,8 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
         qa = cell.robot.actual()
         qt.append(qa)
         F.append(cell.robot.true_tool2base(qa))
-        if progress:
-            print(f"\rimage {i + 1}/{len(q_cmd)}", end="\n" if i + 1 == len(q_cmd) else "",
-                  file=sys.stderr, flush=True)
+        bar.update(1)
+    bar.close()
     session = HandEyeSession(list(cell.joint_names), np.array(readings), images,
                              source=f"virtual cell ({cell.model.name}, {rig.setup})")
     return session, {"flange2base": np.array(F), "target2cam": np.array(C),
