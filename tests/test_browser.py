@@ -53,7 +53,7 @@ RENDER_S = 20             # the meshcat canvas drawing something
 VIEWPORT = {"width": 1400, "height": 1000}
 # The canvas is "not blank" when this fraction of its pixels differs from the same view with
 # nothing drawn (the robot alone covers several percent of it).
-MIN_CHANGED_FRACTION = 0.01
+MIN_CHANGED_FRACTION = 0.003  # the robot alone covers ~0.9 % of the default view
 
 
 def _in_ci() -> bool:
@@ -261,9 +261,13 @@ def _pixels(png: bytes) -> np.ndarray:
 
 
 def _changed_fraction(img: np.ndarray, empty: np.ndarray) -> float:
-    """Fraction of pixels that differ (any channel by more than 24/255) from the empty scene."""
-    h, w = min(img.shape[0], empty.shape[0]), min(img.shape[1], empty.shape[1])
-    diff = np.abs(img[:h, :w] - empty[:h, :w]).max(axis=2)
+    """Fraction of pixels that differ (any channel by more than 24/255) from the empty scene
+    under every alignment within ±1 px: the two screenshots can be a pixel apart (481 vs 480
+    rows), which shifts the grid lines; only what was drawn differs under every shift."""
+    h, w = min(img.shape[0], empty.shape[0]) - 2, min(img.shape[1], empty.shape[1]) - 2
+    core = img[1:h + 1, 1:w + 1]
+    diff = np.min([np.abs(core - empty[dy:dy + h, dx:dx + w]).max(axis=2)
+                   for dy in range(3) for dx in range(3)], axis=0)
     return float((diff > 24).mean())
 
 
