@@ -349,3 +349,15 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
     first = markup.splitlines()[0]
     assert first.startswith("#verdict(false)[ISO 9283 validation of the calibration: mean "
                             "position error above the accuracy goal")
+    pytest.importorskip("typst")
+    import re
+
+    import pypdf
+
+    from calibkit.report import build_report
+
+    pdf = build_report(cell, date="2025-01-02")
+    text = " ".join(p.extract_text() for p in pypdf.PdfReader(str(pdf)).pages)
+    text = re.sub(r"\s+", " ", text.replace("\u00a0", " "))
+    assert re.search(r"FAIL\W+ISO 9283 validation of the calibration: mean position error above "
+                     r"the accuracy goal \(mean error after 1\.\d+ mm", text), text[:2000]
