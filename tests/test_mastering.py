@@ -55,7 +55,7 @@ def ideal():
 
 # ---- fits against closed forms ------------------------------------------------------------
 def _circle(n, centre, radius, q, phase=0.3, noise=0.0, rng=None):
-    e1, e2 = M._perp_basis(n)
+    e1, e2 = M.geometry._perp_basis(n)
     a = q + phase
     P = centre + radius * (np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2)
     if noise:
