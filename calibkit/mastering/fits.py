@@ -23,7 +23,6 @@ from scipy.optimize import least_squares
 from calibkit.errors import DataError
 from calibkit.mastering.geometry import _perp_basis, _unit
 
-
 #: Fewest points on one sweep for a circle (or line) fit with residuals.
 MIN_CIRCLE_POINTS = 5
 #: Smallest arc of a revolute sweep, deg: below this the centre and radius are ill-determined.

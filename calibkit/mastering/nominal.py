@@ -23,7 +23,6 @@ from calibkit.errors import DataError, ModelError
 from calibkit.mastering.circle_point import AxisModel, CirclePointResult, _axes_mdh, _mdh_table
 from calibkit.mastering.geometry import _revolute_mask
 
-
 #: Default axis tolerances of the nominal comparison (cell.yaml ``tolerances`` may override
 #: them with ``mastering_axis_tol_deg`` / ``mastering_axis_tol_mm``).
 DEFAULT_AXIS_TOL_DEG = 0.1

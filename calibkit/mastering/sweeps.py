@@ -22,7 +22,6 @@ from calibkit.errors import DataError
 from calibkit.mastering.fits import MIN_CIRCLE_POINTS
 from calibkit.mastering.geometry import _revolute_mask
 
-
 #: A joint that should be held still but moved more than this during a sweep is an error, rad/m.
 HELD_JOINT_TOL = 2e-4
 

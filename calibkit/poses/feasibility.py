@@ -34,7 +34,6 @@ import numpy as np
 from calibkit.errors import CalibkitError
 from calibkit.kinematics import KinematicModel
 
-
 # reason codes of :func:`check_poses`, in the order they are tested
 REASONS = ("ok", "joint_limits", "floor", "self_collision", "range", "incidence", "occluded")
 _OK, _LIMITS, _FLOOR, _SELF, _RANGE, _INCIDENCE, _OCCLUDED = range(len(REASONS))

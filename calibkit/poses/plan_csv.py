@@ -12,7 +12,6 @@ import numpy as np
 
 from calibkit.errors import DataError
 
-
 PLAN_CSV_MAGIC = "# calibkit pose plan v1"
 
 

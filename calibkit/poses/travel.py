@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibkit.poses.feasibility import CollisionModel, _OK
+from calibkit.poses.feasibility import _OK, CollisionModel
 
 
 def path_is_free(collision: CollisionModel, q_from, q_to, step: float = 0.05) -> bool:
