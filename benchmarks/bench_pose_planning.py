@@ -13,7 +13,8 @@ On the virtual ``ur10e`` with its laser tracker, for each seed:
    plans of 30 and of 100 poses drawn from the same candidates;
 4. a 200-pose hold-out validation plan at least 0.3 rad (joint space) from every fitting pose;
 5. every plan measured on the virtual cell (``measure_poses``, unidirectional approach) and
-   identified (``identify(model, ms, level)``); validation RMS on the hold-out set; the
+   identified (``identify(model, ms, level, select=None)``: the unknowns the plan was designed
+   for); validation RMS on the hold-out set; the
    forecast (made before measuring) against the achieved validation RMS, and — benchmark only —
    the calibrated model's true error (prediction minus the true SMR position) against the
    forecast's model-error part.
@@ -133,7 +134,8 @@ def run_seed(seed: int, truth: str, criterion: str, n_opt: int, n_val: int,
     for name, q in plans.items():
         df = cell.measure_poses(q)
         ms = cell.measurement_set(df)
-        res = identify(model, ms, level, payload_kg=pl, payload_com=com)
+        # every planned unknown (select=None): the design and its forecast are for that fit
+        res = identify(model, ms, level, payload_kg=pl, payload_com=com, select=None)
         fc = poses.forecast(plan.design, ms.q, val.q)
         ev = res.evaluate(val)
         err_true = res.predict_points(val.q)[:, 0] - p_val_true

@@ -86,6 +86,10 @@ DEFAULT_TOLERANCES = {
     "mastering_axis_tol_mm": 1.0,   # measured joint axis vs nominal: position
     "tcp_tol_mm": 0.1,              # TCP position uncertainty (1 sigma)
     "tcp_tol_deg": 0.05,            # TCP orientation uncertainty (1 sigma)
+    # the drawing's TCP references the physical flange; a flange-tracker calibration cannot
+    # place the model's flange along the last link better than ~0.5 mm: a CAD check catches a
+    # wrong drawing or a bent tool (mm), not tenths
+    "cad_tcp_tol_mm": 1.0,          # CAD TCP touch check: largest tip distance from their mean
     "frame_tol_mm": 0.2,            # base / work-object frame position uncertainty
     "payload_mass_tol_kg": 0.1,     # payload mass uncertainty
     "payload_com_tol_mm": 2.0,      # payload centre-of-mass uncertainty

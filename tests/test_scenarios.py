@@ -271,3 +271,18 @@ def test_handeye_no_rotation_stops_notebook_07_with_the_reason(tmp_path):
     with pytest.raises(CalibkitError, match=r"degenerate \(single_axis\).*only the last joint"):
         execute_notebook(nb, tmp_path / "07.ipynb", env=env)
     assert not cell.has_result("07_handeye")
+
+
+def test_cad_tolerance_passes_the_right_drawing_and_fails_bad_tcp(ur10e):
+    """With the cell's default CAD tolerance (cad_tcp_tol_mm, 1 mm) the fault-free drawing
+    passes the touch check on the uncalibrated robot and bad_tcp's does not."""
+    from calibkit.cell import DEFAULT_TOLERANCES
+
+    tol = DEFAULT_TOLERANCES["cad_tcp_tol_mm"] / 1e3
+    F, fit = _touches(VirtualCell(ur10e, seed=SEED), ur10e)
+    declared = np.array(SCENARIOS["bad_tcp"].parameters["05_tcp_frames"]["cad_xyz_mm"]) / 1e3
+    good = tcp.touch_check(_fault_free_tcp(), F, fitted=fit, tol=tol)
+    bad = tcp.touch_check(declared, F, fitted=fit, tol=tol)
+    print(f"\nCAD touch check spread: fault-free {good['spread_mm']:.2f} mm, "
+          f"bad_tcp {bad['spread_mm']:.2f} mm, tolerance {tol * 1e3:.1f} mm")
+    assert good["ok"] and not bad["ok"]
