@@ -56,7 +56,7 @@ def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):
     for label, robot_noise in noise_levels:
         st, sr = robot_noise
         noise = np.hstack([rng.normal(0, sr, (n_views, 3)), rng.normal(0, st, (n_views, 3))])
-        F = truth["flange2base"] @ he._exp(noise)
+        F = truth["flange2base"] @ he.data._exp(noise)
         t0 = time.perf_counter()
         res = he.calibrate_handeye(F, setup=setup, detections=dets, intrinsics=intr.intrinsics,
                                    board=rig.board, robot_sigma=(max(st, 1e-7), max(sr, 1e-7)),

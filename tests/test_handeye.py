@@ -37,7 +37,7 @@ def _exact(setup="eye_in_hand", n=12, seed=0):
 def _noisy(F, C, rng, rot=np.radians(0.01), trans=1e-4):
     nF = np.hstack([rng.normal(0, rot, (len(F), 3)), rng.normal(0, trans, (len(F), 3))])
     nC = np.hstack([rng.normal(0, rot, (len(F), 3)), rng.normal(0, trans, (len(F), 3))])
-    return F @ he._exp(nF), C @ he._exp(nC)
+    return F @ he.data._exp(nF), C @ he.data._exp(nC)
 
 
 # ------------------------------------------------------------------------------- closed forms
@@ -151,7 +151,7 @@ def test_screw_congruence_rejects_a_bad_pose():
     result is not pulled by it."""
     rng = np.random.default_rng(4)
     F, C = _noisy(*_exact(n=14), rng)
-    C[5] = C[5] @ he._exp(np.r_[np.radians([1.5, 0, 0]), 0, 0, 0])
+    C[5] = C[5] @ he.data._exp(np.r_[np.radians([1.5, 0, 0]), 0, 0, 0])
     tab = he.screw_congruence(F, C)
     assert tab["d_angle_deg"][(tab["i"] == 5) | (tab["j"] == 5)].median() > 0.3
     out = he.reject_outliers(F, C)
@@ -241,7 +241,7 @@ def test_rendered_session_gives_x_within_its_uncertainty(rendered):
     lands within 0.1° and 0.5 mm of the true cam2flange; the refined X within 4 σ of it."""
     r = rendered
     rng = np.random.default_rng(9)
-    F = r["truth"]["flange2base"] @ he._exp(np.hstack([
+    F = r["truth"]["flange2base"] @ he.data._exp(np.hstack([
         rng.normal(0, np.radians(0.01), (10, 3)), rng.normal(0, 1e-4, (10, 3))]))
     res = he.calibrate_handeye(F, setup="eye_in_hand", detections=r["dets"],
                                intrinsics=r["intr"].intrinsics, board=r["rig"].board,

@@ -68,7 +68,8 @@ def plot_detections(images, detections, result=None, max_images: int = 8, cols: 
 
 
 def _reprojections(result, detections) -> dict:
-    from calibkit import handeye, vision
+    from calibkit import vision
+    from calibkit.handeye.solvers import _predict_target2cam
 
     out = {}
     if result is None or result.refined.kind != "reprojection" or result.intrinsics is None:
@@ -76,7 +77,7 @@ def _reprojections(result, detections) -> dict:
     intr = result.refined.intrinsics or result.intrinsics.intrinsics
     idx = np.flatnonzero(result.used)
     F = result.refined.problem.F
-    A = handeye._predict_target2cam(F, result.X, result.Y, result.setup)
+    A = _predict_target2cam(F, result.X, result.Y, result.setup)
     for k, i in enumerate(idx):
         obj = detections[i].object_points
         pc = obj @ A[k, :3, :3].T + A[k, :3, 3]
