@@ -7,7 +7,8 @@ For the virtual ``ur10e`` with default noise (joint torques: true link inertias 
 
 * ``short`` / ``thorough`` — the two excitation presets (designed once for the robot);
 * ``calibrated`` / ``nominal`` kinematics — step 04's identified model (calibkit's own
-  identification from 50 tracker poses of the same cell) or the nominal one;
+  identification, level ``full+compliance``, from 50 tracker poses of the same cell) or the
+  nominal one;
 * ``difference`` (loaded − unloaded run) / ``known`` (nominal robot dynamics subtracted);
 * poor data: a single 10 s period with three times the current noise (where a plain
   least-squares fit starts to return unphysical inertias);
@@ -61,7 +62,9 @@ def run_seed(model, seed: int, designs: dict) -> dict:
     cell = VirtualCell(model, seed=seed)
     cell.warm_up(3600)
     ms = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(50)))
-    calibrated = identify(model, ms, level="full").model
+    # what step 04 gives on this (compliant) robot: full+compliance is its right level
+    # (bench_identify_virtual); the geometry of a plain `full` fit absorbs the deflection
+    calibrated = identify(model, ms, level="full+compliance").model
     sensor = JointTorqueSensor(cell)
     logs = {}
     for name, d in designs.items():
