@@ -333,7 +333,8 @@ def test_normal_planes_take_the_nearest_crossing():
     """A circle crosses each normal plane twice: the crossing near the command point is used."""
     a = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     circ = np.c_[np.cos(a), np.sin(a), np.zeros_like(a)]
-    X = iso.normal_plane_intersections(circ, circ[:3], iso._tangents(circ, True)[:3], closed=True)
+    X = iso.normal_plane_intersections(circ, circ[:3], iso.path._tangents(circ, True)[:3],
+                                       closed=True)
     assert np.allclose(X, circ[:3], atol=1e-12)
 
 
