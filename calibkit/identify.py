@@ -620,12 +620,13 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     # the model cannot explain (σ0, the same for every point). Weighting by the instrument's σ
     # alone is right only when σ0 is negligible; otherwise it over-trusts the "quiet" points.
     auto_w = weighting == "auto" and ms.point_std is not None and np.ptp(std) > 0.1 * std.mean()
+    w_instr = w.copy()
+    w_rot_instr = w_rot.copy() if use_rot else None
     if auto_w:  # estimate σ0 from the frames-only fit (for the frames level: its closed-form start)
         e0 = residual_and_jac(x0, False)[0]
-        w[:] = _combined_weights(e0[:n_pos], w, std, int(frames_mask.sum()), warnings)
+        w[:] = _combined_weights(e0[:n_pos], w, std, int(frames_mask.sum()), [])
         if use_rot:
-            w_rot[:] = _combined_weights(e0[n_pos:], w_rot, rstd, 3, warnings,
-                                         "orientation", "mrad")
+            w_rot[:] = _combined_weights(e0[n_pos:], w_rot, rstd, 3, [], "orientation", "mrad")
     if select == "auto":  # PRESS where poses are few for the candidates (it then matters)
         select = "press" if n < 20 * max(len(names) - int(frames_mask.sum()), 1) else None
     if select not in (None, "press"):
@@ -702,6 +703,26 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         keep, at_sol = chosen, (e_lin, J_lin)
     else:
         x, nfev, status, at_sol = solve_subset(keep, x0)
+    if auto_w:
+        # σ0 again, at the solution: what the fitted model leaves unexplained. The start's σ0
+        # holds the nominal model's errors; where the fit explains them (down to the instrument
+        # noise) the weights go back to the instrument's, and the fit is redone once from here
+        e_f = at_sol[0] if at_sol is not None else residual_and_jac(x, False)[0]
+        n_fit = int(keep.sum())
+        r_pos = e_f[:n_pos] / w.ravel() * w_instr.ravel()  # the residuals in instrument weights
+        w_new = _combined_weights(r_pos, w_instr, std, n_fit, warnings)
+        changed = _weights_differ(w_new, w)
+        if use_rot:
+            r_rot = e_f[n_pos:] / w_rot.ravel() * w_rot_instr.ravel()
+            w_rot_new = _combined_weights(r_rot, w_rot_instr, rstd, n_fit, warnings,
+                                          "orientation", "mrad")
+            changed = changed or _weights_differ(w_rot_new, w_rot)
+        if changed:
+            w[:] = w_new
+            if use_rot:
+                w_rot[:] = w_rot_new
+            x, nf, status, at_sol = solve_subset(keep, x)
+            nfev += nf
     prior_w, x_nom = prior_full[keep], x0[keep]
     has_prior = bool(np.any(prior_w))
     e, J = at_sol if at_sol is not None else residual_and_jac(x)
@@ -780,6 +801,12 @@ def _combined_weights(e, w, std, n_params, warnings, what="position", unit="mm")
     warnings.append(f"model {what} residual σ0 = {', '.join(f'{v:.3f}' for v in s0)} {unit} per "
                     "axis exceeds the instrument's stated noise: weights combine both")
     return np.broadcast_to((1.0 / np.sqrt(std ** 2 + s0_2))[..., None], w.shape).copy()
+
+
+def _weights_differ(a, b, rtol: float = 0.1) -> bool:
+    """Do two weightings differ in more than their overall scale (which does not change a fit)?"""
+    ra, rb = a / a.mean(), b / b.mean()
+    return bool(np.max(np.abs(ra / rb - 1.0)) > rtol)
 
 
 def _is_prismatic(model, name):

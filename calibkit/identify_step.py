@@ -228,10 +228,14 @@ def error_figure(run_out):
     _, e_cal = _validation_errors(run_out, lv)
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     n_nom, n_cal = np.linalg.norm(e_nom, axis=1) * 1e3, np.linalg.norm(e_cal, axis=1) * 1e3
-    bins = np.linspace(0, max(n_nom.max(), n_cal.max()) * 1.05, 30)
+    # log-spaced bins: after calibration the errors are often 10-100x smaller than before,
+    # and on one linear axis they would collapse into the first bin
+    lo = max(min(n_nom.min(), n_cal.min()), 1e-4)
+    bins = np.geomspace(lo * 0.9, max(n_nom.max(), n_cal.max()) * 1.1, 40)
     ax[0].hist(n_nom, bins=bins, alpha=0.6, label="nominal")
     ax[0].hist(n_cal, bins=bins, alpha=0.8, label=f"calibrated ({lv})")
-    ax[0].set_xlabel("position error on hold-out poses (mm)")
+    ax[0].set_xscale("log")
+    ax[0].set_xlabel("position error on hold-out poses (mm, log scale)")
     ax[0].set_ylabel("poses")
     ax[0].legend()
     for k, a in enumerate("xyz"):
