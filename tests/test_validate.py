@@ -160,11 +160,16 @@ def test_vap_shows_backlash_the_calibration_cannot_remove(setup):
 
 
 def test_paths_before_after(setup):
-    """Quasi-static straight line: calibration cuts AT by > 4×, RT stays at the robot's level."""
+    """Quasi-static straight line: calibration cuts AT by > 2×, RT stays at the robot's level.
+
+    What AT keeps after calibration is the joints' backlash: the path samples are approached
+    from both sides, the fitting poses from one (without backlash in the virtual robot the cut
+    is ~28×: 0.74 → 0.026 mm on this cell; with it, 0.66–1.06 → 0.18–0.24 mm depending on the
+    cube the identified frames place)."""
     vv = setup["vv"]
     b = vv.path_test("line", "before", 3, 20).characteristics()
     a = vv.path_test("line", "after", 3, 20).characteristics()
-    assert a["AT_p"] < b["AT_p"] / 4
+    assert a["AT_p"] < b["AT_p"] / 2 and a["AT_p"] < 0.3e-3
     assert a["RT_l"] < 0.1e-3 and b["RT_l"] < 0.1e-3
 
 
