@@ -36,8 +36,9 @@ import numpy as np
 from calibkit.excitation import design_excitation
 from calibkit.identify import identify
 from calibkit.kinematics import load_model
-from calibkit.payload import (InertialParameters, PayloadWarning, _phi_consistency, ft_pose_plan,
-                              identify_payload, identify_payload_ft)
+from calibkit.payload import (InertialParameters, PayloadWarning, ft_pose_plan, identify_payload,
+                              identify_payload_ft)
+from calibkit.payload.inertia import _phi_consistency
 from calibkit.sim import VirtualCell
 from calibkit.sim.dynamics import (DynamicsConfig, FTSensor, JointTorqueSensor, demo_tool,
                                    measure_static_wrenches)
