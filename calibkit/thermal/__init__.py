@@ -1,0 +1,43 @@
+"""Warm-up and thermal drift (step 02): is the robot warm, and when will it be?
+
+"A calibration is valid at the temperature it was taken." An arm grows as its motors and
+gearboxes warm up — tenths of a millimetre at the tool over the first hour — so the guide's
+order is *warm up, then calibrate warm* (or, failing that, model the drift). One module per
+concept; this package re-exports their public names (``from calibkit.thermal import X`` as
+before):
+
+- ``table`` — the drift table (``t``, ``pose``, ``tracker_x/y/z``, ``temperature_c``):
+  :func:`check_drift_table`, :func:`temperature_celsius`, :data:`MIN_SAMPLES`.
+- ``series`` — :func:`drift_series`: reference poses measured on the virtual cell during a
+  warm-up program.
+- ``fits`` — :func:`fit_first_order` (:class:`FirstOrderFit`), :func:`fit_first_order_shared`
+  (:class:`SharedFirstOrderFit`, one τ for every axis and pose), :func:`fit_linear_temperature`
+  (:class:`LinearTemperatureFit`); model choice by Akaike's criterion.
+- ``analysis`` — :func:`analyse_drift` (:class:`WarmupAnalysis`): the "warm" verdict, the time to
+  warm, the recommendation.
+- ``result`` — :func:`warmup_result` (what 02_warmup writes).
+- ``figures`` — :func:`plot_drift`.
+- ``logs`` — :func:`drift_from_log` (:class:`LogDrift`): expansion and trend in a real log
+  without a repeated pose.
+
+Units: SI inside (m, s, °C); tables add mm, µm, min for reading.
+"""
+
+from calibkit.thermal.analysis import WarmupAnalysis, analyse_drift
+from calibkit.thermal.figures import plot_drift
+from calibkit.thermal.fits import (FirstOrderFit, LinearTemperatureFit, SharedFirstOrderFit,
+                                   fit_first_order, fit_first_order_shared,
+                                   fit_linear_temperature)
+from calibkit.thermal.logs import LogDrift, drift_from_log
+from calibkit.thermal.result import warmup_result
+from calibkit.thermal.series import drift_series
+from calibkit.thermal.table import MIN_SAMPLES, check_drift_table, temperature_celsius
+
+# public in the flat module but never in __all__: kept for attribute access, not star-exported
+from calibkit.thermal.logs import MAX_PLAUSIBLE_EXPANSION as MAX_PLAUSIBLE_EXPANSION
+from calibkit.thermal.table import AXES as AXES
+
+__all__ = ["FirstOrderFit", "SharedFirstOrderFit", "LinearTemperatureFit", "WarmupAnalysis",
+           "LogDrift", "MIN_SAMPLES", "check_drift_table", "drift_series", "fit_first_order",
+           "fit_first_order_shared", "fit_linear_temperature", "analyse_drift",
+           "warmup_result", "plot_drift", "drift_from_log", "temperature_celsius"]
