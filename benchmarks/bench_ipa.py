@@ -6,7 +6,8 @@ same tracker placement: the fitted frames apply), and on series B (joint configu
 re-registered (``reregister=True``: only instrument2base and the probe offset are refitted, the
 kinematics stay as identified). Then, for B and D, the frames and the joint offsets refitted on
 ``--check`` poses of the session, on the nominal model and on the C calibration, against the
-session's own full calibration on those poses. Position error norm of the T-Mac probe, mm. The baseline in the
+session's own full calibration on those poses. Last, the PRESS parameter selection against
+fitting every identifiable parameter, on small training sets of C. Position error norm of the T-Mac probe, mm. The baseline in the
 same run is the nominal UR10 model with the same registration.
 
 Run::
@@ -97,6 +98,27 @@ def main(argv=None) -> None:
         own.append(identify(model, fit, "full").evaluate(other))
     print(f"{'nominal':<26}{'full, own session':<18}"
           + "".join(f"{ev['rms_mm']:>8.3f} ({ev['max_mm']:4.2f})" for ev in own))
+    press_vs_all(model, C)
+
+
+def press_vs_all(model, C, sizes=(30, 60, 120, 250), seeds=5) -> None:
+    """Same-session validation of the PRESS selection: few training poses of C, the rest of C."""
+    print("\nparameter selection on small training sets of C (5 random draws each), full level: "
+          "RMS mm on the rest of C, median over draws")
+    print(f"{'poses':>6}{'all identifiable':>20}{'PRESS':>16}{'ratio median':>14}{'worst':>8}")
+    for n in sizes:
+        rows = []
+        for seed in range(seeds):
+            idx = np.random.default_rng(seed).permutation(C.n_poses)
+            tr, rest = C.subset(idx[:n]), C.subset(idx[n:])
+            a = identify(model, tr, "full", select=None)
+            b = identify(model, tr, "full", select="press")
+            rows.append((a.evaluate(rest)["rms_mm"], b.evaluate(rest)["rms_mm"],
+                         len(a.estimated), len(b.estimated)))
+        r = np.array(rows)
+        print(f"{n:>6d}{np.median(r[:, 0]):>12.3f} ({int(np.median(r[:, 2]))} p)"
+              f"{np.median(r[:, 1]):>9.3f} ({int(np.median(r[:, 3]))} p)"
+              f"{np.median(r[:, 1] / r[:, 0]):>14.3f}{np.max(r[:, 1] / r[:, 0]):>8.3f}")
 
 
 if __name__ == "__main__":
