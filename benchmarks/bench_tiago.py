@@ -109,6 +109,23 @@ def main(argv=None) -> None:
         rr = res.evaluate(va4, reregister=True)
         print(f"{level:<9}{len(res.estimated):>7d}{res.train['rms_mm']:>10.3f}{ev['rms_mm']:>9.3f}"
               f"{ev['rms_mm_all_points']:>9.3f}{rr['rms_mm']:>14.3f}")
+    # the other direction: train on 11-26 (62 postures), validate on 11-30 — the selection and
+    # the comparison are not tuned to one pair
+    print("\nthe other way round: train 2021-11-26 (62), validate 2021-11-30 (37), point 1, "
+          "validation RMS mm")
+    print(f"{'level':<9}{'calibkit':>10}{'params':>8}{'FIGAROH':>10}{'params':>8}"
+          f"{'all identifiable':>18}")
+    for level in ("frames", "offsets", "full"):
+        res = identify(model, va1, level)
+        res_all = identify(model, va1, level, select=None)
+        if have_figaroh:
+            with threadpool_limits(limits=1, user_api="blas"):
+                fig = run_figaroh(level, val_csv, train_csv, urdf)
+            fv, fp = fig["val_rms_mm"], fig["n_params"]
+        else:
+            fv, fp = float("nan"), 0
+        print(f"{level:<9}{res.evaluate(tr1)['rms_mm']:>10.3f}{len(res.estimated):>8d}{fv:>10.3f}"
+              f"{fp:>8d}{res_all.evaluate(tr1)['rms_mm']:>12.3f} ({len(res_all.estimated)})")
     if not have_figaroh:
         print("\n(FIGAROH not installed: pip install -r benchmarks/requirements.txt)")
 
