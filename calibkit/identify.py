@@ -432,8 +432,8 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         (:func:`calibkit.observability.select_by_press`) — for small pose sets, where fitting
         every identifiable parameter fits noise and unmodelled error. None: fit them all.
         ``"auto"`` (default): PRESS when there are fewer than 20 poses per candidate
-        parameter; with more, every identifiable parameter is estimated well and the
-        selection would only cost time.
+        parameter and no ``prior_std``; with more, every identifiable parameter is estimated
+        well and the selection would only cost time.
 
     Returns
     -------
@@ -627,8 +627,10 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         w[:] = _combined_weights(e0[:n_pos], w, std, int(frames_mask.sum()), [])
         if use_rot:
             w_rot[:] = _combined_weights(e0[n_pos:], w_rot, rstd, 3, [], "orientation", "mrad")
-    if select == "auto":  # PRESS where poses are few for the candidates (it then matters)
-        select = "press" if n < 20 * max(len(names) - int(frames_mask.sum()), 1) else None
+    if select == "auto":  # PRESS where poses are few for the candidates (it then matters);
+        # a prior already tames small data sets, and PRESS's linear path ignores it
+        select = "press" if (prior_std is None and
+                             n < 20 * max(len(names) - int(frames_mask.sum()), 1)) else None
     if select not in (None, "press"):
         raise CalibkitError(f"Unknown parameter selection {select!r}.",
                             fix="Use 'auto', 'press' or None.")
