@@ -396,3 +396,17 @@ def test_selection_views(ur10e, rigid_cell):
     assert table["not fitted (PRESS selection)"] == n_press
     assert table["removed (unobservable)"] == len(sel.removed) - n_press
     assert identify_step.selection_figure(identify(ur10e, tr, "full", select=None)) is None
+
+
+def test_variance_components_at_the_solution(ur10e, rigid_cell):
+    """The nominal model's residual (frames level) exceeds the tracker's noise: weights combine
+    both and the warning says so. A full fit explains it: the weights return to the tracker's
+    stated σ (the fit is redone once), and no warning is left."""
+    _, tr, _ = rigid_cell
+    assert np.ptp(tr.point_std) > 0.1 * tr.point_std.mean()  # "auto" weighting is active
+    frames = identify(ur10e, tr, "frames")
+    full = identify(ur10e, tr, "full")
+    assert any("σ0" in w for w in frames.warnings)
+    assert not any("σ0" in w for w in full.warnings)
+    inst = identify(ur10e, tr, "full", weighting="instrument")
+    assert full.evaluate(tr)["rms_mm"] == pytest.approx(inst.evaluate(tr)["rms_mm"], rel=1e-6)
