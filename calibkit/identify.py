@@ -376,6 +376,388 @@ def level_parameters(model: KinematicModel, level: str) -> list[str]:
     return [n for n in model.param_names if not n.startswith(("base.", "tool."))]
 
 
+class _Problem:
+    """One identification problem: the unknowns, the weighted residual and its Jacobian, the stages.
+
+    Holds the model, the measurements, the weights (mutated in place when the variance
+    components are re-estimated), the instrument start ``T0``, the frozen chain (while only the
+    frames are fitted) and the index maps of the unknown vector
+    ``x = [model params, compliances, instrument δ (6), target offsets (3K), target rotation (3)]``.
+    """
+
+    def __init__(self, model, ms, level, model_names, nominal, compliance, payload_kg,
+                 payload_com, orientation, weighting, instrument2base):
+        self.model, self.ms = model, ms
+        self.n, self.K = n, K = ms.n_poses, ms.n_points
+        self.model_names = model_names
+        self.use_compliance = use_compliance = level == "full+compliance"
+        self.tau = None
+        if use_compliance or compliance is not None:
+            self.tau = gravity_torques(nominal, ms.q, payload_kg, payload_com)
+        self.comp_fixed = None if compliance is None else np.asarray(compliance, float)
+        index = {nm: k for k, nm in enumerate(model.param_names)}
+        self.model_idx = np.array([index[nm] for nm in model_names], dtype=int)
+        target_names = [f"target{k + 1}.{a}" for k in range(K) for a in "xyz"]
+        self.comp_names = [f"{j}.compliance" for j in model.joint_names] if use_compliance else []
+        self.use_rot = use_rot = ms.rotations is not None if orientation is None else bool(orientation)
+        if use_rot and ms.rotations is None:
+            raise DataError("orientation=True but the measurements have no orientations.",
+                            where=ms.source or "measurement set",
+                            fix="Use a 6-DoF probe's data, or orientation=False.")
+        rot_names = list(TARGET_ROTATION_PARAMS) if use_rot else []
+        self.names = (model_names + self.comp_names + list(INSTRUMENT_PARAMS) + target_names
+                      + rot_names)
+        self.frames_mask = np.array([nm.startswith(("instrument.", "target"))
+                                     for nm in self.names])
+        self.frames_only = not (len(model_names) or use_compliance)
+
+        if weighting not in ("auto", "instrument", "uniform"):
+            raise CalibkitError(f"Unknown weighting {weighting!r}.",
+                                fix="Use 'auto', 'instrument' or 'uniform'.")
+        self.std = _default_std(ms) if weighting != "uniform" else np.full((n, K), DEFAULT_POINT_STD)
+        self.w = (1.0 / self.std)[:, :, None] * np.ones(3)  # (N, K, 3)
+        self.n_pos = n * K * 3
+        self.rstd = self.w_rot = None
+        if use_rot:
+            self.rstd = _default_rot_std(ms) if weighting != "uniform" else \
+                np.full(n, DEFAULT_ROT_STD)
+            self.w_rot = (1.0 / self.rstd)[:, None] * np.ones(3)  # (N, 3)
+
+        # closed-form start: flange positions (nominal) vs measured point 1
+        t_start0 = np.zeros(3 * K)
+        self.T_nominal = model.fk(self.q_eff(np.zeros(model.n_joints)))  # no deflection
+        if instrument2base is None:  # a start: LM converges from it. When nothing else is
+            # fitted before the final solve, σ0 is estimated from it: its residual is within a
+            # few % of the optimum's, less than σ0's own sampling error (≈ 1/√(2·dof), 7 % for
+            # 100 residuals)
+            self.T0, t_off = closed_form_registration(self.T_nominal, ms.points, max_iter=2)
+            t_start0 = t_off.ravel()
+        else:
+            self.T0 = np.asarray(instrument2base, float)
+        self.p_all = model.nominal_params.copy()
+        self.R_t0 = np.eye(3)
+        if use_rot:  # start: chordal mean of the target's rotation in the tool frame
+            M = np.einsum("nji,jk,nkl->il", self.T_nominal[:, :3, :3], self.T0[:3, :3],
+                          ms.rotations)
+            U, _, Vt = np.linalg.svd(M)
+            self.R_t0 = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        # the chain the residuals use instead of the model's while the model is held fixed
+        self.frozen = self.T_nominal if self.frames_only else None
+        self.x0 = np.concatenate([self.p_all[self.model_idx], np.zeros(len(self.comp_names)),
+                                  np.zeros(6), t_start0, np.zeros(len(rot_names))])
+        self.prior_full = np.zeros(len(self.names))
+        # the instrument's own weights, for the variance components at the solution
+        self.w_instr = self.w.copy()
+        self.w_rot_instr = self.w_rot.copy() if use_rot else None
+
+    # ------------------------------------------------------------------ residuals
+    def q_eff(self, c):
+        """Joint values with the gravity deflection of compliances ``c`` (or the fixed ones)."""
+        if self.tau is None:
+            return self.ms.q
+        cc = self.comp_fixed if self.comp_fixed is not None else c
+        return self.ms.q + cc * self.tau
+
+    def unpack(self, x):
+        """x → model parameters p (all), compliances c, instrument δ, offsets t (K, 3), rotation dt."""
+        nm = len(self.model_idx)
+        p = self.p_all.copy()
+        p[self.model_idx] = x[:nm]
+        k = nm
+        c = x[k:k + len(self.comp_names)] if self.use_compliance else np.zeros(self.model.n_joints)
+        k += len(self.comp_names)
+        delta = x[k:k + 6]
+        t = x[k + 6:k + 6 + 3 * self.K].reshape(self.K, 3)
+        dt = x[k + 6 + 3 * self.K:]
+        return p, c, delta, t, dt
+
+    def residuals(self, x, want_jac=True, at_prediction=False):
+        """Weighted residuals (N·K·3 [+ N·3],) and Jacobian. ``at_prediction`` evaluates the
+        instrument columns at the predicted points, so exact redundancies stay exact for the
+        rank test (otherwise they are blurred by the current residuals)."""
+        n, K, w = self.n, self.K, self.w
+        p, c, delta, t, dt = self.unpack(x)
+        qe = self.q_eff(c)
+        needs_pose_jac = want_jac and (len(self.model_idx) or self.use_rot)
+        if self.frozen is not None:  # frames only: the robot's kinematics do not change
+            T = self.frozen
+            # the model columns are not used while the model is held fixed
+            Jpose = np.zeros((n, 6, len(self.p_all))) if needs_pose_jac else None
+        elif needs_pose_jac:
+            T, Jpose = self.model.fk_and_jacobian(qe, p, kind="pose")
+            Jpose = Jpose.reshape(n, 6, -1)
+        else:
+            T = self.model.fk(qe, p)
+        R = T[:, :3, :3]
+        pts = np.einsum("nij,kj->nki", R, t) + T[:, None, :3, 3]  # (N, K, 3)
+        meas, Jd = _delta_and_jac(self.T0, delta, self.ms.points.reshape(-1, 3), want_jac)
+        e = (pts - meas.reshape(n, K, 3)) * w
+        if at_prediction and want_jac:
+            inst_inv = se3.inverse(self.T0 @ delta_transform(delta))
+            p_inst = pts.reshape(-1, 3) @ inst_inv[:3, :3].T + inst_inv[:3, 3]
+            Jd = _delta_and_jac(self.T0, delta, p_inst)[1]
+        if self.use_rot:
+            e_rot = self._rotation_residual(R, delta, dt)
+        if not want_jac:
+            return (np.concatenate([e.ravel(), e_rot.ravel()]) if self.use_rot else e.ravel()), None
+        J = self._position_jacobian(qe, p, T, Jpose, R, pts, Jd)
+        if not self.use_rot:
+            return e.ravel(), J
+        Jr = self._rotation_jacobian(qe, p, R, Jpose, delta, dt, e_rot, at_prediction)
+        return np.concatenate([e.ravel(), e_rot.ravel()]), np.vstack([J, Jr])
+
+    def _rotation_residual(self, R, delta, dt):
+        """Weighted rotation vectors log(R_pred · R_measᵀ) in the base frame, (N, 3)."""
+        Rt = self.R_t0 @ delta_transform([0, 0, 0, *dt])[:3, :3]
+        Rinst = self.T0[:3, :3] @ delta_transform([0, 0, 0, *delta[3:]])[:3, :3]
+        Rpred = R @ Rt
+        Rerr = Rpred @ np.swapaxes(Rinst @ self.ms.rotations, 1, 2)
+        return se3.rotvec_from_matrix(Rerr) * self.w_rot
+
+    def _position_jacobian(self, qe, p, T, Jpose, R, pts, Jd):
+        """Weighted Jacobian of the position residuals, (N·K·3, unknowns)."""
+        n, K, w = self.n, self.K, self.w
+        cols = []
+        lever = pts - T[:, None, :3, 3]  # (N, K, 3)
+        if len(self.model_idx):
+            Jv = Jpose[:, :3, self.model_idx]  # (N, 3, m)
+            Jw = Jpose[:, 3:, self.model_idx]
+            cols.append(Jv[:, None] + _cross_columns(Jw, lever))
+        if self.use_compliance:
+            Jq = self.model.joint_jacobian(qe, p)  # (N, 6, n)
+            Jc = Jq[:, None, :3] + _cross_columns(Jq[:, 3:], lever)
+            cols.append(Jc * self.tau[:, None, None, :])
+        cols.append(-Jd.reshape(n, K, 3, 6))
+        Jt = np.zeros((n, K, 3, 3 * K))
+        for k in range(K):
+            Jt[:, k, :, 3 * k:3 * k + 3] = R
+        cols.append(Jt)
+        if self.use_rot:
+            cols.append(np.zeros((n, K, 3, 3)))
+        return (np.concatenate(cols, axis=3) * w[..., None]).reshape(self.n_pos, -1)
+
+    def _rotation_jacobian(self, qe, p, R, Jpose, delta, dt, e_rot, at_prediction):
+        """Weighted Jacobian of the orientation residuals, (N·3, unknowns).
+
+        φ = log(R_pred · R_measᵀ); a rotation ω of R_pred (left) changes φ by J_l⁻¹(φ)·ω, a
+        rotation ω of the measured frame by −J_r⁻¹(φ)·ω (SO(3) Jacobians).
+        """
+        n, K, w_rot = self.n, self.K, self.w_rot
+        phi = np.zeros_like(e_rot) if at_prediction else e_rot / w_rot  # rank test: exact
+        Jl_inv, Jr_inv = _so3_inverse_jacobians(phi)
+        rcols = []
+        if len(self.model_idx):
+            rcols.append(Jl_inv @ Jpose[:, 3:, self.model_idx])
+        if self.use_compliance:
+            rcols.append(Jl_inv @ (self.model.joint_jacobian(qe, p)[:, 3:] * self.tau[:, None, :]))
+        ex, ey, ez = np.eye(3)
+        Rx_i = se3.rot_x(delta[3])[:3, :3]
+        Ry_i = se3.rot_y(delta[4])[:3, :3]
+        a_inst = self.T0[:3, :3] @ np.stack([ex, Rx_i @ ey, Rx_i @ Ry_i @ ez], axis=1)
+        Jinst = np.zeros((n, 3, 6))
+        Jinst[:, :, 3:] = -Jr_inv @ a_inst
+        rcols.append(Jinst)
+        rcols.append(np.zeros((n, 3, 3 * K)))
+        Rx_t = se3.rot_x(dt[0])[:3, :3]
+        Ry_t = se3.rot_y(dt[1])[:3, :3]
+        a_t = self.R_t0 @ np.stack([ex, Rx_t @ ey, Rx_t @ Ry_t @ ez], axis=1)
+        rcols.append(Jl_inv @ (R @ a_t))
+        return (np.concatenate(rcols, axis=2) * w_rot[..., None]).reshape(n * 3, -1)
+
+    # ------------------------------------------------------------------ stages
+    def prefit_frames(self, max_nfev):
+        """Fit the frames alone with the model held at nominal: x0's frames from here."""
+        x0, m = self.x0, self.frames_mask
+        self.frozen = self.T_nominal  # model held fixed
+        xf = _solve(lambda x: self.residuals(_embed(x, x0, m), False)[0],
+                    lambda x: self.residuals(_embed(x, x0, m))[1][:, m],
+                    x0[m], None, max_nfev, tol=1e-6)[0]
+        self.frozen = None
+        self.x0 = _embed(xf, x0, m)
+
+    def reweight_at_start(self):
+        """Weights from the variance components of the residual at x0 (no warning: it is the
+        nominal model's residual)."""
+        e0 = self.residuals(self.x0, False)[0]
+        n_pos = self.n_pos
+        self.w[:] = _combined_weights(e0[:n_pos], self.w, self.std, int(self.frames_mask.sum()), [])
+        if self.use_rot:
+            self.w_rot[:] = _combined_weights(e0[n_pos:], self.w_rot, self.rstd, 3, [],
+                                              "orientation", "mrad")
+
+    def identifiable(self, rtol):
+        """Rank test at x0: keep mask and removal reasons; J0 (at the prediction) for PRESS."""
+        if self.frames_only:  # nothing to choose: the frames are always estimated
+            return np.ones(len(self.names), bool), {}, None
+        _, J0 = self.residuals(self.x0, at_prediction=True)
+        magnitude = np.array([1e-5 if nm.endswith(".compliance") else 1.0 for nm in self.names])
+        keep, removed = observability.identifiable_subset(J0, self.names, rtol=rtol,
+                                                          always_keep=self.frames_mask,
+                                                          describe=describe_param,
+                                                          magnitude=magnitude)
+        return keep, removed, J0
+
+    def set_prior(self, prior_std):
+        """Prior weights 1/σ of the model parameters (MAP), 0 elsewhere."""
+        if prior_std is not None:
+            for k, nm in enumerate(self.model_names):
+                kind = "angle" if nm.rsplit(".", 1)[1] in ("alpha", "beta", "theta") else "length"
+                self.prior_full[k] = 1.0 / prior_std[kind]
+
+    def solve(self, mask, x_start, robust, max_nfev):
+        """LM on the unknowns in ``mask`` (the others at x0) → x, nfev, status, (e, J) at x."""
+        x0 = self.x0
+        prior_w, x_nom = self.prior_full[mask], x0[mask]
+        has_prior = bool(np.any(prior_w))
+        # MINPACK asks for the Jacobian at the point it has just evaluated: computing both in
+        # one pass along the chain (and keeping J for that call) is cheaper than two passes
+        last = {"x": None, "e": None, "J": None}
+
+        def fun(xk):
+            e, J = self.residuals(_embed(xk, x0, mask))
+            last.update(x=xk.copy(), e=e, J=J)
+            return np.concatenate([e, prior_w * (xk - x_nom)]) if has_prior else e
+
+        def jac(xk):
+            J = last["J"] if last["x"] is not None and np.array_equal(xk, last["x"]) else \
+                self.residuals(_embed(xk, x0, mask))[1]
+            J = J[:, mask]
+            return np.vstack([J, np.diag(prior_w)]) if has_prior else J
+
+        sol, nfev, status = _solve(fun, jac, x_start[mask], robust, max_nfev)
+        at_sol = (last["e"], last["J"]) if np.array_equal(sol, last["x"]) else None
+        return _embed(sol, x0, mask), nfev, status, at_sol
+
+    def select_press(self, keep, J0, removed, robust, max_nfev):
+        """PRESS selection among the identifiable parameters, and the chosen fit.
+
+        Selection on the problem linearised at the start. Where that linearisation was rough
+        (large nominal errors: the fit's residual differs from the linear prediction by more
+        than 5 %), it is repeated at the chosen fit's solution, at most three times. Adds a
+        reason to ``removed`` for each identifiable parameter left out.
+
+        Returns
+        -------
+        keep, x, nfev, status, (e, J) at x, selection (the forward path)
+        """
+        n, K, x0, fr = self.n, self.K, self.x0, self.frames_mask
+        rows = np.concatenate([np.repeat(np.arange(n), 3 * K),
+                               np.repeat(np.arange(n), 3) if self.use_rot else np.zeros(0, int)])
+        fitted = ~fr
+        x_lin, J_lin, chosen, nfev = x0, J0, None, 0
+        e_lin = self.residuals(x0, False)[0]
+        for _round in range(3):
+            e_start = e_lin - J_lin[:, fitted] @ (x_lin[fitted] - x0[fitted])  # frames only
+            new, selection, _ = observability.select_by_press(J_lin, e_start, rows, keep, fr,
+                                                              self.names)
+            if chosen is not None and np.array_equal(new, chosen):
+                break
+            chosen = new
+            Jc = J_lin[:, chosen]
+            predicted = np.linalg.norm(e_start - Jc @ np.linalg.lstsq(Jc, e_start, rcond=None)[0])
+            x, nf, status, at_sol = self.solve(chosen, np.where(chosen, x_lin, x0), robust,
+                                               max_nfev)
+            nfev += nf
+            x_lin = x
+            e_lin, J_lin = at_sol if at_sol is not None else self.residuals(x)
+            if abs(np.linalg.norm(e_lin) - predicted) <= 0.05 * predicted:
+                break
+        names = self.names
+        for k in np.flatnonzero(keep & ~chosen):
+            removed[names[k]] = (f"{describe_param(names[k])}: identifiable, but fitting it does "
+                                 "not lower the leave-one-pose-out prediction error (PRESS) "
+                                 "on these poses")
+        return chosen, x, nfev, status, (e_lin, J_lin), selection
+
+    def reweight_at(self, x, keep, at_sol, warnings):
+        """σ0 again, at the solution x: new weights in place; did they change (beyond scale)?"""
+        e_f = at_sol[0] if at_sol is not None else self.residuals(x, False)[0]
+        n_fit, n_pos = int(keep.sum()), self.n_pos
+        r_pos = e_f[:n_pos] / self.w.ravel() * self.w_instr.ravel()  # in instrument weights
+        w_new = _combined_weights(r_pos, self.w_instr, self.std, n_fit, warnings)
+        changed = _weights_differ(w_new, self.w)
+        if self.use_rot:
+            r_rot = e_f[n_pos:] / self.w_rot.ravel() * self.w_rot_instr.ravel()
+            w_rot_new = _combined_weights(r_rot, self.w_rot_instr, self.rstd, n_fit, warnings,
+                                          "orientation", "mrad")
+            changed = changed or _weights_differ(w_rot_new, self.w_rot)
+        if changed:
+            self.w[:] = w_new
+            if self.use_rot:
+                self.w_rot[:] = w_rot_new
+        return changed
+
+    def result(self, x, keep, at_sol, *, level, nominal, removed, outlier_sigma, payload_kg,
+               payload_com, nfev, status, warnings, selection):
+        """Covariance, conditioning, outliers and training statistics at the solution x."""
+        n, K, n_pos, model = self.n, self.K, self.n_pos, self.model
+        names, w = self.names, self.w
+        prior_w, x_nom = self.prior_full[keep], self.x0[keep]
+        has_prior = bool(np.any(prior_w))
+        e, J = at_sol if at_sol is not None else self.residuals(x)
+        Jk = J[:, keep]
+        if has_prior:  # covariance and conditioning of the MAP problem
+            Jk = np.vstack([Jk, np.diag(prior_w)])
+            e_cov = np.concatenate([e, prior_w * (x[keep] - x_nom)])
+        else:
+            e_cov = e
+        s = np.linalg.svd(observability.scale_columns(Jk)[0], compute_uv=False)
+        cov, sigma2 = observability.covariance(Jk, e_cov)
+        est_names = [nm for nm, k in zip(names, keep) if k]
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        p, c, delta, t, dt = self.unpack(x)
+        inst = self.T0 @ delta_transform(delta)
+        res_m = (e[:n_pos].reshape(n, K, 3) / w)
+        pose_res = np.linalg.norm(res_m, axis=2).max(axis=1)
+        mad = 1.4826 * np.median(np.abs(pose_res - np.median(pose_res))) + 1e-12
+        thr = np.median(pose_res) + outlier_sigma * mad
+        outliers = [(int(pid), float(r * 1e3)) for pid, r in zip(self.ms.pose_ids, pose_res)
+                    if r > thr]
+        comp = c if self.use_compliance else self.comp_fixed
+        result = IdentificationResult(
+            level=level, nominal=nominal,
+            model=model.with_params(p) if len(self.model_idx) else model, params=p,
+            estimated=est_names, values=dict(zip(est_names, x[keep].tolist())),
+            std=dict(zip(est_names, sd.tolist())), removed=removed,
+            correlated=observability.correlated_pairs(cov, est_names),
+            condition_number=float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
+            singular_values=s, indices=observability.observability_indices(s, n),
+            instrument2base=inst, target2tool=t.copy(), compliance=comp, payload_kg=payload_kg,
+            payload_com=np.asarray(payload_com, float),
+            target_rotation=(self.R_t0 @ delta_transform([0, 0, 0, *dt])[:3, :3])
+            if self.use_rot else None,
+            iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
+            train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
+            selection=selection)
+        # the result's model already holds p; keep the compliance for predictions
+        result.train = position_error_stats(res_m[:, 0])
+        if K > 1:
+            result.train["rms_mm_all_points"] = position_error_stats(res_m.reshape(-1, 3))["rms_mm"]
+        if self.use_rot:
+            result.train.update(orientation_error_stats(e[n_pos:].reshape(n, 3) / self.w_rot))
+        return result
+
+
+def _model_unknowns(model, level, params, moved):
+    """The level's model parameters (or the chosen ``params``) less the zero offsets of joints
+    that never moved → names, {removed name: reason}."""
+    model_names = level_parameters(model, level)
+    if params is not None:
+        unknown = [nm for nm in params if nm not in model_names]
+        if unknown:
+            raise CalibkitError(f"Parameters {unknown} are not estimated at level {level!r}.",
+                                fix=f"Choose among the level's parameters: {model_names}.")
+        model_names = [nm for nm in model_names if nm in set(params)]
+    never = {}  # a joint that never moved: its zero offset is certainly unobservable
+    for j, mv in zip(model.joints, moved):
+        key = f"{j.name}.theta" if j.type == "revolute" else f"{j.name}.d"
+        if mv < 1e-4 and key in model_names:
+            model_names.remove(key)
+            never[key] = f"{describe_param(key)}: joint {j.name} never moved, so its offset is " \
+                         "unobservable"
+    return model_names, never
+
+
 @small_problem
 def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
              robust: str | None = None, rtol: float = 1e-6, max_nfev: int = 200,
@@ -442,329 +824,50 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     t_start = time.perf_counter()
     _check_data(model, ms)
     nominal = _nominal_for_gravity or model
-    n, K = ms.n_poses, ms.n_points
-    warnings = []
     moved = np.ptp(ms.q, axis=0)
-    for j, mv in zip(model.joints, moved):
-        if mv < 1e-4:
-            warnings.append(f"joint {j.name} never moved (range {mv:.2e}): its parameters are "
-                            "unobservable and are removed")
-    model_names = level_parameters(model, level)
-    if params is not None:
-        unknown = [nm for nm in params if nm not in model_names]
-        if unknown:
-            raise CalibkitError(f"Parameters {unknown} are not estimated at level {level!r}.",
-                                fix=f"Choose among the level's parameters: {model_names}.")
-        model_names = [nm for nm in model_names if nm in set(params)]
-    never = {}  # a joint that never moved: its zero offset is certainly unobservable
-    for j, mv in zip(model.joints, moved):
-        key = f"{j.name}.theta" if j.type == "revolute" else f"{j.name}.d"
-        if mv < 1e-4 and key in model_names:
-            model_names.remove(key)
-            never[key] = f"{describe_param(key)}: joint {j.name} never moved, so its offset is " \
-                         "unobservable"
-    use_compliance = level == "full+compliance"
-    tau = None
-    if use_compliance or compliance is not None:
-        tau = gravity_torques(nominal, ms.q, payload_kg, payload_com)
-    comp_fixed = None if compliance is None else np.asarray(compliance, float)
-    index = {nm: k for k, nm in enumerate(model.param_names)}
-    model_idx = np.array([index[nm] for nm in model_names], dtype=int)
-    target_names = [f"target{k + 1}.{a}" for k in range(K) for a in "xyz"]
-    comp_names = [f"{j}.compliance" for j in model.joint_names] if use_compliance else []
-    use_rot = ms.rotations is not None if orientation is None else bool(orientation)
-    if use_rot and ms.rotations is None:
-        raise DataError("orientation=True but the measurements have no orientations.",
-                        where=ms.source or "measurement set",
-                        fix="Use a 6-DoF probe's data, or orientation=False.")
-    rot_names = list(TARGET_ROTATION_PARAMS) if use_rot else []
-    names = model_names + comp_names + list(INSTRUMENT_PARAMS) + target_names + rot_names
-
-    if weighting not in ("auto", "instrument", "uniform"):
-        raise CalibkitError(f"Unknown weighting {weighting!r}.",
-                            fix="Use 'auto', 'instrument' or 'uniform'.")
-    std = _default_std(ms) if weighting != "uniform" else np.full((n, K), DEFAULT_POINT_STD)
-    w = (1.0 / std)[:, :, None] * np.ones(3)  # (N, K, 3)
-    n_pos = n * K * 3
-    if use_rot:
-        rstd = _default_rot_std(ms) if weighting != "uniform" else np.full(n, DEFAULT_ROT_STD)
-        w_rot = (1.0 / rstd)[:, None] * np.ones(3)  # (N, 3)
-
-    def q_eff(c):
-        if tau is None:
-            return ms.q
-        cc = comp_fixed if comp_fixed is not None else c
-        return ms.q + cc * tau
-
-    # closed-form start: flange positions (nominal) vs measured point 1
-    t_start0 = np.zeros(3 * K)
-    T_nominal = model.fk(q_eff(np.zeros(model.n_joints)))  # nominal chain, no deflection
-    frames_only = not (len(model_names) or use_compliance)
-    if instrument2base is None:  # a start: LM converges from it. When nothing else is fitted
-        # before the final solve, σ0 is estimated from it: its residual is within a few % of the
-        # optimum's, less than σ0's own sampling error (≈ 1/√(2·dof), 7 % for 100 residuals)
-        T0, t_off = closed_form_registration(T_nominal, ms.points, max_iter=2)
-        t_start0 = t_off.ravel()
-    else:
-        T0 = np.asarray(instrument2base, float)
-    p_all = model.nominal_params.copy()
-
-    def unpack(x):
-        nm = len(model_idx)
-        p = p_all.copy()
-        p[model_idx] = x[:nm]
-        k = nm
-        c = x[k:k + len(comp_names)] if use_compliance else np.zeros(model.n_joints)
-        k += len(comp_names)
-        delta = x[k:k + 6]
-        t = x[k + 6:k + 6 + 3 * K].reshape(K, 3)
-        dt = x[k + 6 + 3 * K:]
-        return p, c, delta, t, dt
-
-    def residual_and_jac(x, want_jac=True, at_prediction=False):
-        """Weighted residuals (N·K·3,) and Jacobian. ``at_prediction`` evaluates the instrument
-        columns at the predicted points, so exact redundancies stay exact for the rank test
-        (otherwise they are blurred by the current residuals)."""
-        p, c, delta, t, dt = unpack(x)
-        qe = q_eff(c)
-        frozen = fixed_chain if fixed_chain is not None else prefit["chain"]
-        if frozen is not None:  # frames only: the robot's kinematics do not change
-            T = frozen
-            # the model columns are not used while the model is held fixed
-            Jpose = np.zeros((n, 6, len(p_all))) if want_jac and (len(model_idx) or use_rot) \
-                else None
-        elif want_jac and (len(model_idx) or use_rot):
-            T, Jpose = model.fk_and_jacobian(qe, p, kind="pose")
-            Jpose = Jpose.reshape(n, 6, -1)
-        else:
-            T = model.fk(qe, p)
-        R = T[:, :3, :3]
-        pts = np.einsum("nij,kj->nki", R, t) + T[:, None, :3, 3]  # (N, K, 3)
-        meas, Jd = _delta_and_jac(T0, delta, ms.points.reshape(-1, 3), want_jac)
-        e = (pts - meas.reshape(n, K, 3)) * w
-        if at_prediction and want_jac:
-            inst_inv = se3.inverse(T0 @ delta_transform(delta))
-            p_inst = pts.reshape(-1, 3) @ inst_inv[:3, :3].T + inst_inv[:3, 3]
-            Jd = _delta_and_jac(T0, delta, p_inst)[1]
-        if use_rot:
-            Rt = R_t0 @ delta_transform([0, 0, 0, *dt])[:3, :3]
-            Rinst = T0[:3, :3] @ delta_transform([0, 0, 0, *delta[3:]])[:3, :3]
-            Rpred = R @ Rt
-            Rerr = Rpred @ np.swapaxes(Rinst @ ms.rotations, 1, 2)
-            e_rot = se3.rotvec_from_matrix(Rerr) * w_rot
-        if not want_jac:
-            return (np.concatenate([e.ravel(), e_rot.ravel()]) if use_rot else e.ravel()), None
-        cols = []
-        lever = pts - T[:, None, :3, 3]  # (N, K, 3)
-        if len(model_idx):
-            Jv = Jpose[:, :3, model_idx]  # (N, 3, m)
-            Jw = Jpose[:, 3:, model_idx]
-            cols.append(Jv[:, None] + _cross_columns(Jw, lever))
-        if use_compliance:
-            Jq = model.joint_jacobian(qe, p)  # (N, 6, n)
-            Jc = Jq[:, None, :3] + _cross_columns(Jq[:, 3:], lever)
-            cols.append(Jc * tau[:, None, None, :])
-        cols.append(-Jd.reshape(n, K, 3, 6))
-        Jt = np.zeros((n, K, 3, 3 * K))
-        for k in range(K):
-            Jt[:, k, :, 3 * k:3 * k + 3] = R
-        cols.append(Jt)
-        if use_rot:
-            cols.append(np.zeros((n, K, 3, 3)))
-        J = (np.concatenate(cols, axis=3) * w[..., None]).reshape(n_pos, -1)
-        if not use_rot:
-            return e.ravel(), J
-        # orientation rows: φ = log(R_pred · R_measᵀ); a rotation ω of R_pred (left) changes φ
-        # by J_l⁻¹(φ)·ω, a rotation ω of the measured frame by −J_r⁻¹(φ)·ω (SO(3) Jacobians)
-        phi = np.zeros_like(e_rot) if at_prediction else e_rot / w_rot  # rank test: exact
-        Jl_inv, Jr_inv = _so3_inverse_jacobians(phi)
-        rcols = []
-        if len(model_idx):
-            rcols.append(Jl_inv @ Jpose[:, 3:, model_idx])
-        if use_compliance:
-            rcols.append(Jl_inv @ (model.joint_jacobian(qe, p)[:, 3:] * tau[:, None, :]))
-        ex, ey, ez = np.eye(3)
-        Rx_i = se3.rot_x(delta[3])[:3, :3]
-        Ry_i = se3.rot_y(delta[4])[:3, :3]
-        a_inst = T0[:3, :3] @ np.stack([ex, Rx_i @ ey, Rx_i @ Ry_i @ ez], axis=1)
-        Jinst = np.zeros((n, 3, 6))
-        Jinst[:, :, 3:] = -Jr_inv @ a_inst
-        rcols.append(Jinst)
-        rcols.append(np.zeros((n, 3, 3 * K)))
-        Rx_t = se3.rot_x(dt[0])[:3, :3]
-        Ry_t = se3.rot_y(dt[1])[:3, :3]
-        a_t = R_t0 @ np.stack([ex, Rx_t @ ey, Rx_t @ Ry_t @ ez], axis=1)
-        rcols.append(Jl_inv @ (R @ a_t))
-        Jr = (np.concatenate(rcols, axis=2) * w_rot[..., None]).reshape(n * 3, -1)
-        return np.concatenate([e.ravel(), e_rot.ravel()]), np.vstack([J, Jr])
-
-    R_t0 = np.eye(3)
-    if use_rot:  # start: chordal mean of the target's rotation in the tool frame
-        M = np.einsum("nji,jk,nkl->il", T_nominal[:, :3, :3], T0[:3, :3], ms.rotations)
-        U, _, Vt = np.linalg.svd(M)
-        R_t0 = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    fixed_chain = T_nominal if not len(model_idx) and not use_compliance else None
-    prefit = {"chain": None}  # set while the frames-only pre-fit runs
-    x0 = np.concatenate([p_all[model_idx], np.zeros(len(comp_names)), np.zeros(6), t_start0,
-                         np.zeros(len(rot_names))])
-    # Observability at the start point (frames-only first so offsets start sensible)
-    frames_mask = np.array([nm.startswith(("instrument.", "target")) for nm in names])
-    if len(model_names) or use_compliance:
-        prefit["chain"] = T_nominal  # model held fixed
-        xf = _solve(lambda x: residual_and_jac(_embed(x, x0, frames_mask), False)[0],
-                    lambda x: residual_and_jac(_embed(x, x0, frames_mask))[1][:, frames_mask],
-                    x0[frames_mask], None, max_nfev, tol=1e-6)[0]
-        prefit["chain"] = None
-        x0 = _embed(xf, x0, frames_mask)
+    warnings = [f"joint {j.name} never moved (range {mv:.2e}): its parameters are unobservable "
+                "and are removed" for j, mv in zip(model.joints, moved) if mv < 1e-4]
+    model_names, never = _model_unknowns(model, level, params, moved)
+    # the unknowns, the weights from the stated σ and the closed-form start of the frames
+    pb = _Problem(model, ms, level, model_names, nominal, compliance, payload_kg, payload_com,
+                  orientation, weighting, instrument2base)
+    if not pb.frames_only:  # frames-only first so that the offsets start sensible
+        pb.prefit_frames(max_nfev)
     # Variance components ("auto" weighting): the residual holds the instrument noise AND what
     # the model cannot explain (σ0, the same for every point). Weighting by the instrument's σ
     # alone is right only when σ0 is negligible; otherwise it over-trusts the "quiet" points.
-    auto_w = weighting == "auto" and ms.point_std is not None and np.ptp(std) > 0.1 * std.mean()
-    w_instr = w.copy()
-    w_rot_instr = w_rot.copy() if use_rot else None
-    if auto_w:  # estimate σ0 from the frames-only fit (for the frames level: its closed-form start)
-        e0 = residual_and_jac(x0, False)[0]
-        w[:] = _combined_weights(e0[:n_pos], w, std, int(frames_mask.sum()), [])
-        if use_rot:
-            w_rot[:] = _combined_weights(e0[n_pos:], w_rot, rstd, 3, [], "orientation", "mrad")
+    auto_w = weighting == "auto" and ms.point_std is not None and \
+        np.ptp(pb.std) > 0.1 * pb.std.mean()
+    if auto_w:  # σ0 from the frames-only fit (for the frames level: its closed-form start)
+        pb.reweight_at_start()
     if select == "auto":  # PRESS where poses are few for the candidates (it then matters);
         # a prior already tames small data sets, and PRESS's linear path ignores it
-        select = "press" if (prior_std is None and
-                             n < 20 * max(len(names) - int(frames_mask.sum()), 1)) else None
+        n_candidates = len(pb.names) - int(pb.frames_mask.sum())
+        select = "press" if (prior_std is None and ms.n_poses < 20 * max(n_candidates, 1)) \
+            else None
     if select not in (None, "press"):
         raise CalibkitError(f"Unknown parameter selection {select!r}.",
                             fix="Use 'auto', 'press' or None.")
-    if frames_only:  # nothing to choose: the frames are always estimated
-        keep, removed = np.ones(len(names), bool), {}
-    else:
-        _, J0 = residual_and_jac(x0, at_prediction=True)
-        magnitude = np.array([1e-5 if nm.endswith(".compliance") else 1.0 for nm in names])
-        keep, removed = observability.identifiable_subset(J0, names, rtol=rtol,
-                                                          always_keep=frames_mask,
-                                                          describe=describe_param,
-                                                          magnitude=magnitude)
+    # observability at the start point: what these poses cannot tell apart is removed
+    keep, removed, J0 = pb.identifiable(rtol)
     removed = {**never, **removed}
-    prior_full = np.zeros(len(names))
-    if prior_std is not None:
-        for k, nm in enumerate(model_names):
-            kind = "angle" if nm.rsplit(".", 1)[1] in ("alpha", "beta", "theta") else "length"
-            prior_full[k] = 1.0 / prior_std[kind]
-
-    def solve_subset(mask, x_start):
-        """LM on the unknowns in ``mask`` (the others at x0) → x, nfev, status, (e, J) at x."""
-        prior_w, x_nom = prior_full[mask], x0[mask]
-        has_prior = bool(np.any(prior_w))
-        # MINPACK asks for the Jacobian at the point it has just evaluated: computing both in
-        # one pass along the chain (and keeping J for that call) is cheaper than two passes
-        last = {"x": None, "e": None, "J": None}
-
-        def fun(xk):
-            e, J = residual_and_jac(_embed(xk, x0, mask))
-            last.update(x=xk.copy(), e=e, J=J)
-            return np.concatenate([e, prior_w * (xk - x_nom)]) if has_prior else e
-
-        def jac(xk):
-            J = last["J"] if last["x"] is not None and np.array_equal(xk, last["x"]) else \
-                residual_and_jac(_embed(xk, x0, mask))[1]
-            J = J[:, mask]
-            return np.vstack([J, np.diag(prior_w)]) if has_prior else J
-
-        sol, nfev, status = _solve(fun, jac, x_start[mask], robust, max_nfev)
-        at_sol = (last["e"], last["J"]) if np.array_equal(sol, last["x"]) else None
-        return _embed(sol, x0, mask), nfev, status, at_sol
-
+    pb.set_prior(prior_std)
     selection = []
-    if select == "press" and (keep & ~frames_mask).any():
-        # Selection on the problem linearised at the start. Where that linearisation was rough
-        # (large nominal errors: the fit's residual differs from the linear prediction by more
-        # than 5 %), it is repeated at the chosen fit's solution, at most three times.
-        rows = np.concatenate([np.repeat(np.arange(n), 3 * K),
-                               np.repeat(np.arange(n), 3) if use_rot else np.zeros(0, int)])
-        fitted = ~frames_mask
-        x_lin, J_lin, chosen, nfev = x0, J0, None, 0
-        e_lin = residual_and_jac(x0, False)[0]
-        for _round in range(3):
-            e_start = e_lin - J_lin[:, fitted] @ (x_lin[fitted] - x0[fitted])  # frames only
-            new, selection, _ = observability.select_by_press(J_lin, e_start, rows, keep,
-                                                              frames_mask, names)
-            if chosen is not None and np.array_equal(new, chosen):
-                break
-            chosen = new
-            Jc = J_lin[:, chosen]
-            predicted = np.linalg.norm(e_start - Jc @ np.linalg.lstsq(Jc, e_start, rcond=None)[0])
-            x, nf, status, at_sol = solve_subset(chosen, np.where(chosen, x_lin, x0))
-            nfev += nf
-            x_lin = x
-            e_lin, J_lin = at_sol if at_sol is not None else residual_and_jac(x)
-            if abs(np.linalg.norm(e_lin) - predicted) <= 0.05 * predicted:
-                break
-        for k in np.flatnonzero(keep & ~chosen):
-            removed[names[k]] = (f"{describe_param(names[k])}: identifiable, but fitting it does "
-                                 "not lower the leave-one-pose-out prediction error (PRESS) "
-                                 "on these poses")
-        keep, at_sol = chosen, (e_lin, J_lin)
+    if select == "press" and (keep & ~pb.frames_mask).any():
+        keep, x, nfev, status, at_sol, selection = pb.select_press(keep, J0, removed, robust,
+                                                                   max_nfev)
     else:
-        x, nfev, status, at_sol = solve_subset(keep, x0)
-    if auto_w:
-        # σ0 again, at the solution: what the fitted model leaves unexplained. The start's σ0
-        # holds the nominal model's errors; where the fit explains them (down to the instrument
-        # noise) the weights go back to the instrument's, and the fit is redone once from here
-        e_f = at_sol[0] if at_sol is not None else residual_and_jac(x, False)[0]
-        n_fit = int(keep.sum())
-        r_pos = e_f[:n_pos] / w.ravel() * w_instr.ravel()  # the residuals in instrument weights
-        w_new = _combined_weights(r_pos, w_instr, std, n_fit, warnings)
-        changed = _weights_differ(w_new, w)
-        if use_rot:
-            r_rot = e_f[n_pos:] / w_rot.ravel() * w_rot_instr.ravel()
-            w_rot_new = _combined_weights(r_rot, w_rot_instr, rstd, n_fit, warnings,
-                                          "orientation", "mrad")
-            changed = changed or _weights_differ(w_rot_new, w_rot)
-        if changed:
-            w[:] = w_new
-            if use_rot:
-                w_rot[:] = w_rot_new
-            x, nf, status, at_sol = solve_subset(keep, x)
-            nfev += nf
-    prior_w, x_nom = prior_full[keep], x0[keep]
-    has_prior = bool(np.any(prior_w))
-    e, J = at_sol if at_sol is not None else residual_and_jac(x)
-    Jk = J[:, keep]
-    if has_prior:  # covariance and conditioning of the MAP problem
-        Jk = np.vstack([Jk, np.diag(prior_w)])
-        e_cov = np.concatenate([e, prior_w * (x[keep] - x_nom)])
-    else:
-        e_cov = e
-    s = np.linalg.svd(observability.scale_columns(Jk)[0], compute_uv=False)
-    cov, sigma2 = observability.covariance(Jk, e_cov)
-    est_names = [nm for nm, k in zip(names, keep) if k]
-    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-    p, c, delta, t, dt = unpack(x)
-    inst = T0 @ delta_transform(delta)
-    res_m = (e[:n_pos].reshape(n, K, 3) / w)
-    pose_res = np.linalg.norm(res_m, axis=2).max(axis=1)
-    mad = 1.4826 * np.median(np.abs(pose_res - np.median(pose_res))) + 1e-12
-    thr = np.median(pose_res) + outlier_sigma * mad
-    outliers = [(int(pid), float(r * 1e3)) for pid, r in zip(ms.pose_ids, pose_res) if r > thr]
-    comp = c if use_compliance else comp_fixed
-    result = IdentificationResult(
-        level=level, nominal=nominal, model=model.with_params(p) if len(model_idx) else model, params=p,
-        estimated=est_names, values=dict(zip(est_names, x[keep].tolist())),
-        std=dict(zip(est_names, sd.tolist())), removed=removed,
-        correlated=observability.correlated_pairs(cov, est_names),
-        condition_number=float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
-        singular_values=s, indices=observability.observability_indices(s, n),
-        instrument2base=inst, target2tool=t.copy(), compliance=comp, payload_kg=payload_kg,
-        payload_com=np.asarray(payload_com, float),
-        target_rotation=(R_t0 @ delta_transform([0, 0, 0, *dt])[:3, :3]) if use_rot else None,
-        iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
-        train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
-        selection=selection)
-    # the result's model already holds p; keep the compliance for predictions
-    result.train = position_error_stats(res_m[:, 0])
-    if K > 1:
-        result.train["rms_mm_all_points"] = position_error_stats(res_m.reshape(-1, 3))["rms_mm"]
-    if use_rot:
-        result.train.update(orientation_error_stats(e[n_pos:].reshape(n, 3) / w_rot))
+        x, nfev, status, at_sol = pb.solve(keep, pb.x0, robust, max_nfev)
+    # σ0 again, at the solution: what the fitted model leaves unexplained. The start's σ0 holds
+    # the nominal model's errors; where the fit explains them (down to the instrument noise)
+    # the weights go back to the instrument's, and the fit is redone once from here
+    if auto_w and pb.reweight_at(x, keep, at_sol, warnings):
+        x, nf, status, at_sol = pb.solve(keep, x, robust, max_nfev)
+        nfev += nf
+    result = pb.result(x, keep, at_sol, level=level, nominal=nominal, removed=removed,
+                       outlier_sigma=outlier_sigma, payload_kg=payload_kg,
+                       payload_com=payload_com, nfev=nfev, status=status, warnings=warnings,
+                       selection=selection)
     result.solve_seconds = time.perf_counter() - t_start
     return result
 
