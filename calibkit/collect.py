@@ -217,3 +217,40 @@ def planned_target_points(model, q, instrument) -> np.ndarray:
     T = model.fk(np.asarray(q, float))
     off = np.asarray(instrument.target_offset, float).reshape(-1, 3)[0]
     return np.einsum("nij,j->ni", T[:, :3, :3], off) + T[:, :3, 3]
+
+
+def acceptance_facts(cell, model, cleaned: dict, plan=None, holdout=None,
+                     instrument=None) -> tuple[dict, dict]:
+    """What the Collect checklist and its Accept need: the facts and the step's verdicts.
+
+    With a plan (calibkit planned the poses): the largest tracker-to-target distance of the
+    planned and hold-out targets, and the forecast's verdict against the accuracy goal. With
+    imported files only (poses planned elsewhere): the largest distance actually measured
+    (the points are in the instrument frame, so it is their norm), and no forecast verdict.
+
+    Returns
+    -------
+    facts : dict
+        ``range_m`` for :func:`calibkit.ui.checklist`'s instrument check.
+    verdicts : dict name -> bool
+    """
+    goal = cell.tolerances["accuracy_goal_mm"]
+    if plan is None:
+        r = max(float(np.linalg.norm(ms.points, axis=-1).max()) for ms in cleaned.values())
+        return {"range_m": r}, {}
+    targets = planned_target_points(model, np.vstack([plan.q, holdout]), instrument)
+    r = float(np.linalg.norm(targets - instrument.position, axis=1).max())
+    return {"range_m": r}, {f"forecast hold-out RMS ≤ accuracy goal ({goal} mm)":
+                            plan.forecast.validation_rms_mm <= goal}
+
+
+def result_record(plan=None, *, level: str, payload_kg: float, payload_com, n_imported=None):
+    """The plan, forecast and parameters :func:`write_result` records (plan may be None)."""
+    params = {"level": level, "payload_kg": payload_kg, "payload_com": list(payload_com)}
+    if plan is None:
+        return {"plan": None, "forecast": None,
+                "parameters": {**params, "imported": True, "n_poses": n_imported}}
+    return {"plan": plan.summary(),
+            "forecast": {"rms_mm": plan.forecast.rms_mm, "p95_mm": plan.forecast.p95_mm,
+                         "validation_rms_mm": plan.forecast.validation_rms_mm},
+            "parameters": {**params, "n_poses": len(plan.q)}}
