@@ -369,3 +369,35 @@ def read_measurements(path, **kw) -> tuple[pd.DataFrame, MeasurementSet]:
                         "IPA UR10 (';'-separated, measurement_x…), FIGAROH (x1,y1,z1,…). For "
                         "anything else use read_generic_csv(path, mapping) or "
                         "read_measurements(path, mapping={...}).")
+
+
+def tracker_positions(df: pd.DataFrame, where: str, rows=None) -> tuple[np.ndarray, np.ndarray]:
+    """Tracker positions of a sweep / drift table and which rows hold a measurement.
+
+    A drop-out (no line of sight) is a row with ``visible`` False; its position may be NaN. A
+    NaN position on a row not marked so is an export error, not a drop-out.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        With ``tracker_x``, ``tracker_y``, ``tracker_z`` (m) and optionally ``visible``.
+    where : str
+        File (and part) for the error message.
+    rows : (len(df),) array_like, optional
+        Row numbers to name in the message (default: 0 … len(df) − 1).
+
+    Returns
+    -------
+    P : (N, 3) array, m
+    keep : (N,) bool array — visible and finite
+    """
+    P = df[["tracker_x", "tracker_y", "tracker_z"]].to_numpy(float)
+    vis = df["visible"].to_numpy(bool) if "visible" in df.columns else np.ones(len(df), bool)
+    nan_pts = ~np.isfinite(P).all(axis=1)
+    unflagged = np.flatnonzero(nan_pts & vis)
+    if unflagged.size:
+        row = unflagged[0] if rows is None else np.asarray(rows)[unflagged[0]]
+        raise DataError("Tracker position is NaN but the row is not marked as a drop-out.",
+                        where=f"{where}, row {row}", fix="drop the row, or set visible=False for it.")
+    return P, vis & ~nan_pts
+

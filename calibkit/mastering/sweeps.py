@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit.errors import DataError
+from calibkit.io.readers import tracker_positions
 from calibkit.mastering.fits import MIN_CIRCLE_POINTS
 from calibkit.mastering.geometry import _revolute_mask
 
@@ -242,15 +243,7 @@ def split_sweeps(df: pd.DataFrame, joint_names, joint_types=None,
             raise DataError("Joint reading is NaN or infinite.",
                             where=f"{where}, row {rows[bad[0]]}",
                             fix="re-export the robot log; every row needs all joint readings.")
-        P = d[["tracker_x", "tracker_y", "tracker_z"]].to_numpy(float)
-        vis = d["visible"].to_numpy(bool) if "visible" in d.columns else np.ones(len(d), bool)
-        nan_pts = ~np.isfinite(P).all(axis=1)
-        unflagged = np.flatnonzero(nan_pts & vis)
-        if unflagged.size:
-            raise DataError("Tracker position is NaN but the row is not marked as a drop-out.",
-                            where=f"{where}, row {rows[unflagged[0]]}",
-                            fix="drop the row, or set visible=False for it.")
-        keep = vis & ~nan_pts
+        P, keep = tracker_positions(d, where, rows)
         held = [k for k in range(len(names)) if k != i]
         if held and keep.sum() > 0:
             qk = q[keep][:, held]

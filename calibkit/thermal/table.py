@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit.errors import DataError
+from calibkit.io.readers import tracker_positions
 
 #: Fewest samples of a drift series (3 parameters per first-order fit, and residuals).
 MIN_SAMPLES = 6
@@ -121,15 +122,7 @@ def check_drift_table(df: pd.DataFrame, temperature_unit: str = "C",
             raise DataError(f"Time goes backwards ({t[idx[back[0]]]:.6g} s, then {t[r]:.6g} s) "
                             f"for reference pose {p}.", where=f"{source}, row {r}",
                             fix="keep the rows in time order (clock reset? merged logs?).")
-    P = df[["tracker_x", "tracker_y", "tracker_z"]].to_numpy(float)
-    vis = df["visible"].to_numpy(bool) if "visible" in df.columns else np.ones(len(df), bool)
-    nanp = ~np.isfinite(P).all(axis=1)
-    unflag = np.flatnonzero(nanp & vis)
-    if unflag.size:
-        raise DataError("Tracker position is NaN but the row is not marked as a drop-out.",
-                        where=f"{source}, row {unflag[0]}",
-                        fix="drop the row, or set visible=False for it.")
-    keep = vis & ~nanp
+    P, keep = tracker_positions(df, source)
     T = (temperature_celsius(df["temperature_c"].to_numpy(float), temperature_unit,
                              f"{source}, column temperature_c")
          if "temperature_c" in df.columns else np.full(len(df), np.nan))
