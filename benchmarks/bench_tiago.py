@@ -26,7 +26,7 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from calibkit.identify import identify
+from calibkit.identify import identify, not_selected
 from calibkit.io import read_measurements
 from calibkit.kinematics import load_model
 
@@ -96,7 +96,7 @@ def main(argv=None) -> None:
           + ", ".join(f"{lv} {v:.3f}" for lv, v in uni.items()))
     res_all = identify(model, tr1, "full", select=None)
     res_sel = identify(model, tr1, "full")
-    n_press = sum("PRESS" in why for why in res_sel.removed.values())
+    n_press = len(not_selected(res_sel.removed))
     print(f"\nfull, parameter selection: PRESS (leave-one-pose-out on the training poses) keeps "
           f"{len(res_sel.estimated)} of {len(res_sel.estimated) + n_press} identifiable "
           f"unknowns; fitting all of them (select=None): train {res_all.train['rms_mm']:.3f}, "

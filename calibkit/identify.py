@@ -73,6 +73,17 @@ def orientation_error_stats(rotvec: np.ndarray) -> dict[str, float]:
             "rot_max_deg": float(ang.max())}
 
 
+#: Why a parameter that the rank test kept is not fitted (``select="press"``).
+NOT_SELECTED_REASON = ("identifiable, but fitting it does not lower the leave-one-pose-out "
+                       "prediction error (PRESS) on these poses")
+
+
+def not_selected(removed: dict) -> list[str]:
+    """The parameters of a result's ``removed`` that the PRESS selection left out (the others
+    are unobservable)."""
+    return [nm for nm, why in removed.items() if why.endswith(NOT_SELECTED_REASON)]
+
+
 def describe_param(name: str) -> str:
     """Human-readable name of a parameter (for observability reasons and reports)."""
     head, _, p = name.rpartition(".")
@@ -664,9 +675,7 @@ class _Problem:
                 break
         names = self.names
         for k in np.flatnonzero(keep & ~chosen):
-            removed[names[k]] = (f"{describe_param(names[k])}: identifiable, but fitting it does "
-                                 "not lower the leave-one-pose-out prediction error (PRESS) "
-                                 "on these poses")
+            removed[names[k]] = f"{describe_param(names[k])}: {NOT_SELECTED_REASON}"
         return chosen, x, nfev, status, (e_lin, J_lin), selection
 
     def reweight_at(self, x, keep, at_sol, warnings):
@@ -996,7 +1005,7 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
 
 def format_table(report: dict) -> str:
     """Plain-text table of :func:`identify_and_evaluate`'s report (mm)."""
-    n_press = sum("PRESS" in why for why in report["removed"].values())
+    n_press = len(not_selected(report["removed"]))
     lines = [f"level {report['level']}: {report['n_params']} parameters estimated, "
              f"{len(report['removed']) - n_press} removed as unobservable, "
              + (f"{n_press} not worth fitting (PRESS), " if n_press else "")

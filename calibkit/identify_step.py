@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit.collect import collected_sets
-from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate
+from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 
 STEP = "04_identify"
 MODEL_URDF = "calibrated.urdf"
@@ -149,7 +149,7 @@ def calibration(cell):
 # ---------------------------------------------------------------------- views for the notebook
 def observability_table(res) -> pd.DataFrame:
     """Condition number, observability indices and extreme singular values of a result."""
-    n_press = sum("PRESS" in why for why in res.removed.values())
+    n_press = len(not_selected(res.removed))
     rows = {"parameters estimated": len(res.estimated),
             "removed (unobservable)": len(res.removed) - n_press,
             "not fitted (PRESS selection)": n_press,
