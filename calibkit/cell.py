@@ -493,7 +493,7 @@ class Cell:
                             ) from None
 
     def store_raw(self, name: str, data: bytes | str | os.PathLike,
-                  source: str | None = None) -> Path:
+                  source: str | None = None, meta: Mapping | None = None) -> Path:
         """Store raw data exactly as received, once.
 
         Parameters
@@ -504,6 +504,8 @@ class Cell:
             The content, or a file to copy.
         source : str, optional
             Where it came from (default: the file path, or ``"bytes"``).
+        meta : mapping, optional
+            Extra index fields (the step, kind and role of :mod:`calibkit.inputs`).
 
         Returns
         -------
@@ -535,7 +537,10 @@ class Cell:
                 return dest
         else:
             atomic_write_bytes(dest, content, mode=0o444)
-        index[name] = {"sha256": digest, "size": len(content), "stored": _now(), "source": src}
+        seq = 1 + max((int(v.get("seq", 0)) for v in index.values()), default=0)
+        index[name] = {"sha256": digest, "size": len(content), "stored": _now(), "source": src,
+                       "seq": seq,
+                       **{k: v for k, v in (meta or {}).items() if v is not None}}
         atomic_write_json(self.path / "raw" / "index.json",
                           {"schema": RAW_INDEX_SCHEMA, "files": dict(sorted(index.items()))})
         return dest

@@ -6,6 +6,9 @@
     calibkit new CELL --urdf FILE [--base-frame B] [--tool-frame T] [--joints a,b,c]
     calibkit new CELL --mdh FILE
     calibkit status CELL
+    calibkit import CELL STEP FILE... [--kind K] [--role R]
+    calibkit run CELL [--step S | --from S] [--skip S,...] [--smoke] [--confirm ITEM,...|all]
+                 [--operator NAME] [--no-report]
     calibkit report CELL [--out FILE] [--date YYYY-MM-DD]
     calibkit demo [--out DIR] [--smoke]
     calibkit new CELL --robot ur10e --scenario NAME      (a training cell with a deliberate fault)
@@ -128,8 +131,10 @@ def _configure_cell(p: argparse.ArgumentParser) -> None:
 
 def format_status(cell) -> str:
     """The ``calibkit status`` table of a cell, as text."""
+    from calibkit import inputs
     from calibkit.report import headline
 
+    inputs.load_all()
     rows = cell.status()
     kind = f"virtual, seed {cell.virtual_seed}" if cell.virtual_seed is not None else "real cell"
     if cell.scenario:
@@ -142,6 +147,13 @@ def format_status(cell) -> str:
         lines.append(f"{r.step:<{w}}  {r.state:<7}  {head}".rstrip())
         if r.reason:
             lines.append(f"{'':<{w}}  {'':<7}  why: {r.reason}")
+        rows_in = inputs.input_rows(cell, r.step)
+        if rows_in:
+            have = ", ".join(f"{x['kind']} ({x['files']})" for x in rows_in if x["files"])
+            need = ", ".join(x["kind"] + ("" if x["required"] else " (optional)")
+                             for x in rows_in if not x["files"])
+            lines.append(f"{'':<{w}}  {'':<7}  inputs: {have or 'none'}"
+                         + (f"; missing: {need}" if need else ""))
     lines += ["", f"next: {cell.next_action()}"]
     return "\n".join(lines)
 
@@ -151,6 +163,64 @@ def _status(args: argparse.Namespace) -> int:
     from calibkit.cell import Cell
 
     print(format_status(Cell.open(args.cell)))
+    return 0
+
+
+# ---- import ---------------------------------------------------------------------------------
+def _configure_import(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cell", help="cell folder")
+    p.add_argument("step", help="the step that reads the files: 01_master or master, 02_warmup "
+                   "or warmup, collect, tcp_frames, payload, handeye, validate")
+    p.add_argument("files", nargs="+", metavar="FILE", help="files exactly as exported")
+    p.add_argument("--kind", help="the files' kind (default: detected from each header)")
+    p.add_argument("--role", help="the files' role where the kind has roles "
+                   "(collect: train or validation)")
+
+
+@subcommand("import", "check a real cell's exported files and store them in the cell",
+            _configure_import)
+def _import(args: argparse.Namespace) -> int:
+    from calibkit import inputs
+    from calibkit.cell import Cell
+
+    cell = Cell.open(args.cell)
+    inputs.load_all()
+    step = inputs.step_name(args.step)
+    for f in args.files:
+        name, summary = inputs.import_file(cell, step, f, kind_name=args.kind, role=args.role)
+        print(f"stored raw/{name}: {summary}")
+    miss = inputs.missing(cell, step)
+    if miss:
+        print(f"{step} still needs: " + "; ".join(
+            f"{k.title} (--kind {k.name}, {k.doc})" for k in miss))
+    else:
+        print(f"{step} has its required inputs: `calibkit run {cell.path} --step "
+              f"{inputs.SHORT_NAMES[step]}` (or its notebook) runs it")
+    return 0
+
+
+# ---- run ------------------------------------------------------------------------------------
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cell", help="cell folder (real or virtual)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--step", help="run only this step")
+    which.add_argument("--from", dest="from_step", help="run this step and the later ones")
+    p.add_argument("--skip", default="", help="comma-separated steps not applicable to this "
+                   "cell (e.g. handeye without a camera); reported as not run")
+    p.add_argument("--smoke", action="store_true", help="small, fast sizes")
+    p.add_argument("--confirm", default="", help="manual safety items the operator confirms "
+                   "(comma-separated keys, or 'all'); recorded with --operator")
+    p.add_argument("--operator", help="who confirms (default: cell.yaml site.operator)")
+    p.add_argument("--no-report", action="store_true", help="do not build the PDF at the end")
+
+
+@subcommand("run", "execute the notebooks headless on a cell and build its report", _configure_run)
+def _run(args: argparse.Namespace) -> int:
+    from calibkit.workflow.run import run_cell, select_steps
+
+    steps = select_steps(args.step, args.from_step, [s for s in args.skip.split(",") if s])
+    run_cell(args.cell, steps, smoke=args.smoke, confirm=args.confirm.split(","),
+             operator=args.operator, report=not args.no_report)
     return 0
 
 

@@ -48,7 +48,7 @@ from calibkit.cell import STEP_TITLES, atomic_write_json
 from calibkit.errors import CalibkitError
 
 __all__ = ["Item", "STEP_CHECKLISTS", "Checklist", "Gate", "Dashboard", "checklist",
-           "dashboard", "headless", "HEADLESS_NOTE", "CHECKLIST_SCHEMA",
+           "dashboard", "headless", "SAFETY_ITEMS", "confirmations", "HEADLESS_NOTE", "CHECKLIST_SCHEMA",
            "instrument_accuracy_ratio", "identify_verdicts", "fit_poses"]
 
 CHECKLIST_SCHEMA = "calibkit.checklist/1"
@@ -62,6 +62,17 @@ DEFAULT_TRACKER_RANGE_M = 3.0
 MIN_TOUCH_ANGLE_DEG = 45.0
 #: Largest condition number of the scaled identification Jacobian taken as well conditioned.
 CONDITION_MAX = 100.0
+
+
+#: Manual items a headless run ticks on a real cell only when the operator confirms them
+#: (``calibkit run --confirm KEY,...|all``; ``$CALIBKIT_CONFIRM``, ``$CALIBKIT_OPERATOR``).
+SAFETY_ITEMS = ("mechanical_check", "tool_tight", "real_payload", "dry_run")
+
+
+def confirmations() -> tuple[set[str], str]:
+    """The safety items the operator confirmed for a headless run, and the operator's name."""
+    keys = {k.strip() for k in os.environ.get("CALIBKIT_CONFIRM", "").split(",") if k.strip()}
+    return keys, os.environ.get("CALIBKIT_OPERATOR", "").strip()
 
 
 def headless() -> bool:
@@ -339,9 +350,17 @@ class Checklist:
                              + [w.HBox([self._boxes[it.key], self._notes[it.key]])
                                 for it in self.items])
         if self.auto_accept:
+            confirmed, operator = confirmations()
             for it in self.items:
-                if it.manual and not self.is_ticked(it.key):
-                    self.tick(it.key, note=HEADLESS_NOTE, by="headless")
+                if not it.manual or self.is_ticked(it.key):
+                    continue
+                if it.key in SAFETY_ITEMS and cell.virtual_seed is None:
+                    # a script never attests a real cell's safety: only the operator does
+                    if "all" in confirmed or it.key in confirmed:
+                        self.tick(it.key, note=f"confirmed by {operator or 'the operator'} "
+                                  "for a headless run (--confirm)", by=f"operator:{operator}")
+                    continue
+                self.tick(it.key, note=HEADLESS_NOTE, by="headless")
         self.update(**facts)
 
     # ---- state ------------------------------------------------------------------------
@@ -533,10 +552,15 @@ class Checklist:
         gate._refresh()
         if self.auto_accept:
             if not gate.allowed:
+                unsafe = [it.key for it in self.items
+                          if it.key in SAFETY_ITEMS and not self.is_ticked(it.key)]
+                fix = ("a headless run does not tick a real cell's safety items: do them, then "
+                       f"confirm with `calibkit run {self.cell.path} --confirm "
+                       f"{','.join(unsafe)} --operator NAME` (or tick them in the notebook)"
+                       if unsafe else "fix what the step reports and run the notebook again")
                 raise CalibkitError(f"The {self.step} result cannot be accepted: "
                                     + "; ".join(gate.blockers()) + ".",
-                                    where=f"{self.path}",
-                                    fix="fix what the step reports and run the notebook again.")
+                                    where=f"{self.path}", fix=fix + ".")
             gate.button.click()
             if gate.error is not None:
                 raise gate.error
