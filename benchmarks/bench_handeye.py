@@ -38,7 +38,7 @@ from calibkit import vision as vi
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.camera import capture_session, default_intrinsics, make_rig
 
-DATASETS = Path(__file__).resolve().parent.parent.parent / "shared" / "datasets"
+DATASETS = Path(__file__).resolve().parent.parent / "sample_data" / "public"
 
 
 def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):

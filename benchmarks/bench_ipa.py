@@ -32,7 +32,7 @@ from calibkit.kinematics import load_model
 
 def _data_dir():
     env = os.environ.get("CALIBKIT_DATASETS")
-    base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "datasets"
+    base = Path(env) if env else Path(__file__).resolve().parents[1] / "sample_data" / "public"
     return base / "ipa-ur10"
 
 

@@ -70,7 +70,7 @@ def virtual(seeds, cycles: int) -> None:
 
 def real(train: int = 500) -> None:
     env = os.environ.get("CALIBKIT_DATASETS")
-    base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "datasets"
+    base = Path(env) if env else Path(__file__).resolve().parents[1] / "sample_data" / "public"
     d = base / "ipa-ur10"
     if not (d / "measurements_iso_cubes_D.csv").is_file():
         print("\n3. IPA UR10: dataset not found, skipped")

@@ -191,7 +191,7 @@ def bench_tau(seeds):
 
 def bench_ipa():
     d = Path(os.environ.get("CALIBKIT_DATASETS",
-                            Path(__file__).resolve().parents[2] / "shared" / "datasets"))
+                            Path(__file__).resolve().parents[1] / "sample_data" / "public"))
     d = d / "ipa-ur10"
     print("\n5. Real data: IPA UR10 series (laser tracker, temperature column, no repeated pose)")
     if not d.is_dir():

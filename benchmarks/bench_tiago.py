@@ -12,7 +12,7 @@ pose FIGAROH discards), and with the validation frames re-registered (``--reregi
 
 Run (FIGAROH from ``pip install -r benchmarks/requirements.txt``; without it only calibkit runs)::
 
-    .venv/bin/python benchmarks/bench_tiago.py [--data-dir ../shared/datasets/figaroh-tiago]
+    .venv/bin/python benchmarks/bench_tiago.py [--data-dir sample_data/public/figaroh-tiago]
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def _data_dir(arg):
     if arg:
         return Path(arg)
     env = os.environ.get("CALIBKIT_DATASETS")
-    base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "datasets"
+    base = Path(env) if env else Path(__file__).resolve().parents[1] / "sample_data" / "public"
     return base / "figaroh-tiago"
 
 

@@ -53,7 +53,7 @@ _FIGAROH_LEVEL = {
     "full": ("full_params", {"method": "structural"}),
 }
 
-# Published FIGAROH 1.0.2 results on this pair (shared/datasets/README.md, figaroh-tiago).
+# Published FIGAROH 1.0.2 results on this pair (sample_data/public/README.md, figaroh-tiago).
 PUBLISHED = {
     "frames": {"n_params": 9, "train_rms_mm": 3.37, "val_rms_mm": 4.87, "solve_seconds": None},
     "offsets": {"n_params": 14, "train_rms_mm": 2.88, "val_rms_mm": 4.23, "solve_seconds": 0.3},
@@ -69,11 +69,11 @@ TOOL_FRAME = "wrist_ft_tool_link"
 
 
 def default_data_dir() -> Path:
-    """``$FIGAROH_TIAGO_DIR``, else ``<repo>/../shared/datasets/figaroh-tiago``."""
+    """``$FIGAROH_TIAGO_DIR``, else ``<repo>/sample_data/public/figaroh-tiago``."""
     env = os.environ.get("FIGAROH_TIAGO_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "shared" / "datasets" / "figaroh-tiago"
+    return Path(__file__).resolve().parents[1] / "sample_data" / "public" / "figaroh-tiago"
 
 
 def figaroh_config(level: str, train_csv, eval_csv) -> dict:

@@ -90,11 +90,11 @@ def notebook_runner(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def shared_datasets() -> Path:
-    """The real measured datasets folder: ``$CALIBKIT_DATASETS`` or ``../shared/datasets``
+def public_datasets() -> Path:
+    """The real measured datasets folder: ``$CALIBKIT_DATASETS`` or ``sample_data/public``
     beside the checkout. Tests using it are skipped when it is absent."""
     env = os.environ.get("CALIBKIT_DATASETS")
-    path = Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"
+    path = Path(env) if env else REPO_ROOT / "sample_data" / "public"
     if not path.is_dir():
         pytest.skip(f"real datasets not available at {path} (set CALIBKIT_DATASETS)")
     return path

@@ -196,11 +196,11 @@ def test_clean_fills_bad_point_std_in_the_cleaned_copy(ur10):
     assert ms.meta["warnings"] == []
 
 
-def test_clean_ipa_series_on_nominal_ur10(shared_datasets, ur10):
+def test_clean_ipa_series_on_nominal_ur10(public_datasets, ur10):
     """Real IPA series C on the nominal UR10: few or no poses excluded, every reason worded."""
     from calibkit.io import read_ipa
 
-    _, ms = read_ipa(shared_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
+    _, ms = read_ipa(public_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
     cleaned, report = clean(ms, ur10)
     s = cleaned.meta["cleaning"]
     print(f"\nipa C cleaning: {s['n_excluded']} excluded {s['excluded_by_check']}, frames-only "
@@ -210,11 +210,11 @@ def test_clean_ipa_series_on_nominal_ur10(shared_datasets, ur10):
     assert all(r for r in report["reason"])
 
 
-def test_clean_tiago_keeps_the_torso_at_its_stop(shared_datasets):
+def test_clean_tiago_keeps_the_torso_at_its_stop(public_datasets):
     """TIAGo: the torso 0.18 mm past its 0.35 m limit is within tolerance; nothing excluded."""
     from calibkit.io import read_figaroh
 
-    d = shared_datasets / "figaroh-tiago"
+    d = public_datasets / "figaroh-tiago"
     joints = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
     model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=joints,
                                 tool_frame="wrist_ft_tool_link")

@@ -337,10 +337,10 @@ def test_result_record_and_report_section(rendered, virtual_cell_factory):
 # ------------------------------------------------------------------------------- real data
 
 
-def test_figaroh_ur10_real_data(shared_datasets):
+def test_figaroh_ur10_real_data(public_datasets):
     """23 real UR10e poses: the board pose is camera-in-board (inverted), X sits at the URDF's
     camera mount (~12 cm off the flange axis) and the board scatters ~1 cm in the base."""
-    folder = shared_datasets / "figaroh-ur10"
+    folder = public_datasets / "figaroh-ur10"
     if not folder.is_dir():
         pytest.skip("figaroh-ur10 not available")
     res = he.figaroh_ur10_handeye(folder)
@@ -352,10 +352,10 @@ def test_figaroh_ur10_real_data(shared_datasets):
     assert len(ok) >= 6
 
 
-def test_ipa_tracker_pairs_real_data(shared_datasets):
+def test_ipa_tracker_pairs_real_data(public_datasets):
     """IPA UR10 tracker / T-Mac pairs in the eye-to-hand form: the T-Mac is ~0.1 m from the
     flange, and the loop closes to about a millimetre."""
-    path = shared_datasets / "ipa-ur10" / "calibration_handeye_D.csv"
+    path = public_datasets / "ipa-ur10" / "calibration_handeye_D.csv"
     if not path.is_file():
         pytest.skip("ipa-ur10 not available")
     res = he.ipa_handeye(path)

@@ -334,12 +334,12 @@ def test_closed_form_registration_recovers_frames_exactly(ur10e):
     assert np.allclose(T0, inst2base, atol=1e-9) and np.allclose(t0[0], t, atol=1e-9)
 
 
-def test_tiago_mocap_beats_figaroh_published_validation(shared_datasets):
+def test_tiago_mocap_beats_figaroh_published_validation(public_datasets):
     """Real data (TIAGo, motion capture): train 11-30, validate 11-26 with the training frames
     unchanged (FIGAROH's protocol). FIGAROH 1.0.2 published 4.87 / 4.23 / 3.22 mm."""
     from calibkit.io import read_measurements
 
-    d = shared_datasets / "figaroh-tiago"
+    d = public_datasets / "figaroh-tiago"
     joints = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
     model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=joints,
                                 tool_frame="wrist_ft_tool_link")

@@ -36,9 +36,9 @@ def _write(tmp_path, name, text, encoding="utf-8"):
 @pytest.mark.parametrize("name, rows", [("measurements_joint_configurations_B.csv", 1495),
                                         ("measurements_random_poses_C.csv", 2773),
                                         ("measurements_iso_cubes_D.csv", 632)])
-def test_ipa_series_import_with_readme_row_counts(shared_datasets, name, rows):
+def test_ipa_series_import_with_readme_row_counts(public_datasets, name, rows):
     """IPA series B/C/D import unedited, with the README's row counts, in SI units."""
-    raw, ms = read_ipa(shared_datasets / "ipa-ur10" / name)
+    raw, ms = read_ipa(public_datasets / "ipa-ur10" / name)
     assert len(raw) == rows and ms.n_poses == rows and ms.n_points == 1
     assert ms.joint_names == UR
     assert np.isfinite(ms.q).all() and np.isfinite(ms.points).all()
@@ -53,9 +53,9 @@ def test_ipa_series_import_with_readme_row_counts(shared_datasets, name, rows):
     assert ms.meta["warnings"] == []
 
 
-def test_ipa_meta_states_conventions(shared_datasets):
+def test_ipa_meta_states_conventions(public_datasets):
     """The IPA reader records the Euler convention, the std rule and the ignored Timestamp."""
-    _, ms = read_ipa(shared_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
+    _, ms = read_ipa(public_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
     conv = ms.meta["conventions"]
     assert "'XYZ'" in conv["rotations"] and "intrinsic" in conv["rotations"]
     assert "Rx(rx)·Ry(ry)·Rz(rz)" in conv["rotations"]
@@ -66,11 +66,11 @@ def test_ipa_meta_states_conventions(shared_datasets):
     assert ms.meta["units"]["measurement_x/y/z"] == "mm → m"
 
 
-def test_ipa_euler_convention_matches_source_loader(shared_datasets):
+def test_ipa_euler_convention_matches_source_loader(public_datasets):
     """Rotations equal scipy from_euler('XYZ', degrees=True), the source's loader convention."""
     from scipy.spatial.transform import Rotation
 
-    raw, ms = read_ipa(shared_datasets / "ipa-ur10" / "measurements_iso_cubes_D.csv")
+    raw, ms = read_ipa(public_datasets / "ipa-ur10" / "measurements_iso_cubes_D.csv")
     row = raw.iloc[5]
     R = Rotation.from_euler("XYZ", [row["measurement_rx"], row["measurement_ry"],
                                     row["measurement_rz"]], degrees=True).as_matrix()
@@ -78,9 +78,9 @@ def test_ipa_euler_convention_matches_source_loader(shared_datasets):
 
 
 @pytest.mark.parametrize("series, rows", [("B", 25), ("C", 25), ("D", 26)])
-def test_ipa_handeye_files_import(shared_datasets, series, rows):
+def test_ipa_handeye_files_import(public_datasets, series, rows):
     """Hand-eye files import in SI (series D: 26 rows, every line ending in a NUL byte)."""
-    df = read_ipa_handeye(shared_datasets / "ipa-ur10" / f"calibration_handeye_{series}.csv")
+    df = read_ipa_handeye(public_datasets / "ipa-ur10" / f"calibration_handeye_{series}.csv")
     assert len(df) == rows
     assert np.allclose(np.linalg.norm(df[["flange_qx", "flange_qy", "flange_qz",
                                           "flange_qw"]], axis=1), 1.0)
@@ -94,21 +94,21 @@ def test_ipa_handeye_files_import(shared_datasets, series, rows):
         assert warnings == []
 
 
-def test_ipa_transform_converted_to_metres(shared_datasets):
+def test_ipa_transform_converted_to_metres(public_datasets):
     """Trafo_TM_F_init: 4×4 with the 109 mm translation returned as 0.109 m."""
-    T = read_ipa_transform(shared_datasets / "ipa-ur10" / "Trafo_TM_F_init_C.txt")
+    T = read_ipa_transform(public_datasets / "ipa-ur10" / "Trafo_TM_F_init_C.txt")
     assert T.shape == (4, 4)
     assert np.isclose(T[2, 3], -0.109, atol=1e-6)
     np.testing.assert_allclose(T[3], [0, 0, 0, 1])
-    I4 = read_ipa_transform(shared_datasets / "ipa-ur10" / "Trafo_TM_F_init_calib_D.txt")
+    I4 = read_ipa_transform(public_datasets / "ipa-ur10" / "Trafo_TM_F_init_calib_D.txt")
     np.testing.assert_allclose(I4, np.eye(4))
 
 
 @pytest.mark.parametrize("name, rows", [("qualisys_2021-11-30_static_postures.csv", 37),
                                         ("qualisys_2021-11-26_static_postures.csv", 62)])
-def test_figaroh_tiago_imports(shared_datasets, name, rows):
+def test_figaroh_tiago_imports(public_datasets, name, rows):
     """TIAGo files: 4 points, the 8 joints found automatically, marker_std_mm → point_std."""
-    raw, ms = read_figaroh(shared_datasets / "figaroh-tiago" / name)
+    raw, ms = read_figaroh(public_datasets / "figaroh-tiago" / name)
     assert ms.n_poses == rows and ms.n_points == 4
     assert ms.joint_names == TIAGO
     np.testing.assert_allclose(ms.point_std[:, 0], raw["marker_std_mm"] * 1e-3)
@@ -118,9 +118,9 @@ def test_figaroh_tiago_imports(shared_datasets, name, rows):
         assert "shipped_row" in ms.meta["ignored_columns"]
 
 
-def test_figaroh_ur10_handeye_file(shared_datasets):
+def test_figaroh_ur10_handeye_file(public_datasets):
     """UR10e hand-eye file: phix1.. parsed as RPY rotations, direction noted as unknown."""
-    raw, ms = read_figaroh(shared_datasets / "figaroh-ur10" / "calibration.csv")
+    raw, ms = read_figaroh(public_datasets / "figaroh-ur10" / "calibration.csv")
     assert ms.n_poses == 23 and ms.joint_names == UR
     assert _is_rotation(ms.rotations)
     from calibkit.se3 import matrix_from_xyz_rpy
@@ -131,9 +131,9 @@ def test_figaroh_ur10_handeye_file(shared_datasets):
     assert "camera→board" in ms.meta["conventions"]["pose_direction"]
 
 
-def test_read_measurements_sniffs_the_real_formats(shared_datasets):
+def test_read_measurements_sniffs_the_real_formats(public_datasets):
     """read_measurements picks the IPA and FIGAROH readers and refuses hand-eye/transform files."""
-    d = shared_datasets
+    d = public_datasets
     assert read_measurements(d / "ipa-ur10/measurements_iso_cubes_D.csv")[1].meta["format"] == \
         "ipa-ur10"
     assert read_measurements(d / "figaroh-tiago/qualisys_2021-11-26_static_postures.csv")[1] \
@@ -146,12 +146,12 @@ def test_read_measurements_sniffs_the_real_formats(shared_datasets):
         read_measurements(d / "ipa-ur10/Trafo_TM_F_init_B.txt")
 
 
-def test_ipa_C_frames_only_registration_on_nominal_ur10(shared_datasets):
+def test_ipa_C_frames_only_registration_on_nominal_ur10(public_datasets):
     """Series C on the nominal UR10: frames-only registration leaves about 1 mm RMS."""
     from calibkit.cleaning import register_frames
 
     model = calibkit.load_model("ur10")
-    _, ms = read_ipa(shared_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
+    _, ms = read_ipa(public_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
     reg = register_frames(ms, model)
     print(f"\nipa C, nominal UR10, frames only: RMS {reg['rms_mm']:.3f} mm, max "
           f"{reg['residual_norm'].max() * 1e3:.2f} mm, probe offset "
@@ -161,11 +161,11 @@ def test_ipa_C_frames_only_registration_on_nominal_ur10(shared_datasets):
     assert 0.05 < np.linalg.norm(reg["target2tool"][0]) < 0.2  # probe ~0.1 m off the flange
 
 
-def test_tiago_frames_only_registration_matches_figaroh(shared_datasets):
+def test_tiago_frames_only_registration_matches_figaroh(public_datasets):
     """TIAGo 11-30, point 1, base + tool frames only: FIGAROH's published 3.37 mm train RMS."""
     from calibkit.cleaning import register_frames
 
-    d = shared_datasets / "figaroh-tiago"
+    d = public_datasets / "figaroh-tiago"
     model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=TIAGO,
                                 tool_frame="wrist_ft_tool_link")
     _, ms = read_figaroh(d / "qualisys_2021-11-30_static_postures.csv")
@@ -174,11 +174,11 @@ def test_tiago_frames_only_registration_matches_figaroh(shared_datasets):
     assert abs(reg["rms_mm"] - 3.37) < 0.3
 
 
-def test_ur10_handeye_pose_behaves_as_tool_frame_in_fixed_frame(shared_datasets):
+def test_ur10_handeye_pose_behaves_as_tool_frame_in_fixed_frame(public_datasets):
     """UR10e hand-eye poses as given fit a frames-only registration (a few mm); inverted not."""
     from calibkit.cleaning import register_frames
 
-    _, ms = read_figaroh(shared_datasets / "figaroh-ur10" / "calibration.csv")
+    _, ms = read_figaroh(public_datasets / "figaroh-ur10" / "calibration.csv")
     model = calibkit.load_model("ur10e")
     as_given = register_frames(ms, model)["rms_mm"]
     inv = -np.einsum("nji,nj->ni", ms.rotations, ms.points[:, 0])

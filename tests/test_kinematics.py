@@ -99,9 +99,9 @@ def test_ur10e_equals_pinocchio_of_ur_description():
     assert np.abs(u.fk(q) - ref.fk(q)).max() <= 1e-9
 
 
-def test_ur10e_equals_figaroh_ur10e_urdf(shared_datasets):
+def test_ur10e_equals_figaroh_ur10e_urdf(public_datasets):
     """The UR10e of the FIGAROH dataset URDF has calibkit's ur10e kinematics (rounded rpy there)."""
-    path = shared_datasets / "figaroh-ur10" / "ur10_robot_nomesh.urdf"
+    path = public_datasets / "figaroh-ur10" / "ur10_robot_nomesh.urdf"
     m = load_model(path, base_frame="base_link_inertia", tool_frame="wrist_3_link")
     u = load_model("ur10e")
     q = random_q(u, 500, seed=2)
@@ -122,9 +122,9 @@ def test_custom_mdh_file_with_prismatic_joint(custom_mdh, tmp_path):
     assert m2.param_names == m.param_names
 
 
-def test_tiago_urdf(shared_datasets, tmp_path):
+def test_tiago_urdf(public_datasets, tmp_path):
     """TIAGo URDF, 8 active joints: FK = pinocchio, Jacobian matches, URDF and MDH round trips."""
-    path = shared_datasets / "figaroh-tiago" / "tiago_48_schunk_nomesh.urdf"
+    path = public_datasets / "figaroh-tiago" / "tiago_48_schunk_nomesh.urdf"
     m = load_model(path, joints=TIAGO_JOINTS, tool_frame="wrist_ft_tool_link")
     assert m.joint_names == TIAGO_JOINTS and m.joint_types[0] == "prismatic"
     q = random_q(m, 1000)

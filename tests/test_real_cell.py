@@ -29,8 +29,8 @@ def _with_parameter(src, out, old: str, new: str):
     return out
 
 
-def test_tiago_files_through_collect_and_identify(shared_datasets, tmp_path, capsys):
-    d = shared_datasets / "figaroh-tiago"
+def test_tiago_files_through_collect_and_identify(public_datasets, tmp_path, capsys):
+    d = public_datasets / "figaroh-tiago"
     cell_dir = tmp_path / "tiago"
     assert cli.main(["new", str(cell_dir), "--urdf", str(d / "tiago_48_schunk_nomesh.urdf"),
                      "--tool-frame", "wrist_ft_tool_link", "--joints", ",".join(JOINTS)]) == 0

@@ -183,12 +183,12 @@ joints:
 """
 
 
-def test_ipa_series_drift_is_reported(shared_datasets, tmp_path):
+def test_ipa_series_drift_is_reported(public_datasets, tmp_path):
     """The real IPA UR10 series D (0.12 °C of temperature span): the analysis runs, finds no
     expansion it could tell from the registration scatter, and says why."""
     from calibkit.io.ipa import read_ipa
 
-    path = shared_datasets / "ipa-ur10" / "measurements_iso_cubes_D.csv"
+    path = public_datasets / "ipa-ur10" / "measurements_iso_cubes_D.csv"
     if not path.exists():
         pytest.skip("IPA series D not available")
     (tmp_path / "ur10.yaml").write_text(UR10_MDH)

@@ -265,7 +265,7 @@ def test_result_and_report_section(setup, tmp_path):
 # ---------------------------------------------------------------------- real data
 def _ipa():
     env = os.environ.get("CALIBKIT_DATASETS")
-    base = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "datasets"
+    base = Path(env) if env else Path(__file__).resolve().parents[1] / "sample_data" / "public"
     return base / "ipa-ur10" / "measurements_iso_cubes_D.csv"
 
 

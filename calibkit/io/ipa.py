@@ -1,6 +1,6 @@
 """Readers of the Fraunhofer IPA UR10 laser-tracker series (``ipa-robot-accuracy``).
 
-Files (see ``../shared/datasets/README.md``): ``measurements_*.csv`` (one row per static pose),
+Files (see ``sample_data/public/README.md``): ``measurements_*.csv`` (one row per static pose),
 ``calibration_handeye_*.csv`` (flange poses with tracker poses) and ``Trafo_TM_F_*.txt``
 (4×4 T-Mac ↔ flange transforms in mm). All are ``;``-separated with a **decimal comma**
 except the 4×4 text files.
