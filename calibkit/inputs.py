@@ -9,7 +9,7 @@ code cannot tell which.
 
 Each step declares the *kinds* of files it reads (:class:`InputKind`: a name, a one-line title,
 the reader that checks it, a sniffer that recognises it, whether it is required) with
-:func:`register`; the formats are documented in ``docs/formats.md``. This module is below the
+:func:`register`; the formats are documented in ``docs/formats.md`` (an index) and ``docs/formats/<step>.md``. This module is below the
 steps: it knows nothing of any step, the steps register themselves when imported
 (:func:`load_all` imports every step package).
 """
@@ -40,7 +40,12 @@ _ALIASES = {"tcp": "05_tcp_frames", "frames": "05_tcp_frames", "mastering": "01_
             "tcp-frames": "05_tcp_frames", "hand-eye": "07_handeye"}
 
 #: The packages whose import registers each step's input kinds (see :func:`load_all`).
-STEP_MODULES: dict[str, str] = {}
+STEP_MODULES: dict[str, str] = {
+    "01_master": "calibkit.mastering", "02_warmup": "calibkit.thermal",
+    "03_collect": "calibkit.collect", "04_identify": "calibkit.identify_step",
+    "05_tcp_frames": "calibkit.tcp", "06_payload": "calibkit.payload",
+    "07_handeye": "calibkit.handeye", "08_validate": "calibkit.validate",
+}
 
 
 @dataclass(frozen=True)
@@ -66,7 +71,7 @@ class InputKind:
     roles : tuple of str
         Allowed roles (``("train", "validation")``); empty when the kind has none.
     anchor : str
-        Section of ``docs/formats.md`` documenting the format.
+        Section of the step's page ``docs/formats/<step>.md`` documenting the format.
     describe : callable, optional
         ``describe(obj) -> str``: a one-line summary of what was read ("6 joints, 2 readings").
     """
@@ -83,7 +88,7 @@ class InputKind:
 
     @property
     def doc(self) -> str:
-        return FORMATS_DOC + (f"#{self.anchor}" if self.anchor else "")
+        return f"docs/formats/{self.step}.md" + (f"#{self.anchor}" if self.anchor else "")
 
 
 _REGISTRY: dict[str, dict[str, InputKind]] = {s: {} for s in STEPS}

@@ -13,7 +13,14 @@ from __future__ import annotations
 import importlib
 
 #: Step -> module of its virtual operator (``produce(cell, **options)``).
-PRODUCERS: dict[str, str] = {}
+PRODUCERS: dict[str, str] = {
+    "01_master": "calibkit.workflow.virtual.master", "02_warmup": "calibkit.workflow.virtual.warmup",
+    "03_collect": "calibkit.workflow.virtual.collect",
+    "05_tcp_frames": "calibkit.workflow.virtual.tcp_frames",
+    "06_payload": "calibkit.workflow.virtual.payload",
+    "07_handeye": "calibkit.workflow.virtual.handeye",
+    "08_validate": "calibkit.workflow.virtual.validate",
+}
 
 
 def produce(cell, step: str, **options) -> list[str]:
