@@ -160,3 +160,20 @@ def test_headless_run_never_ticks_a_real_cells_safety_items_unconfirmed(tmp_path
     virtual = Cell.create(tmp_path / "virtual", robot="ur10e", virtual_seed=1)
     monkeypatch.delenv("CALIBKIT_CONFIRM")
     assert ui.checklist(virtual, "01_master").is_ticked("mechanical_check")
+
+
+def test_report_says_who_ticked_the_manual_items(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from calibkit import ui
+    from calibkit.report.builder import _checklists
+
+    monkeypatch.setenv("CALIBKIT_AUTO_ACCEPT", "1")
+    monkeypatch.setenv("CALIBKIT_CONFIRM", "all")
+    monkeypatch.setenv("CALIBKIT_OPERATOR", "B. Operator")
+    real = Cell.create(tmp_path / "real", robot="ur10e")
+    ui.checklist(real, "01_master")
+    text = _checklists(real, [SimpleNamespace(step="01_master", state="done")])
+    assert "2 of 3 manual items were ticked by a script" in text
+    assert "B. Operator, confirmed for a headless run" in text
+    assert _checklists(real, [SimpleNamespace(step="01_master", state="not run")]) == ""

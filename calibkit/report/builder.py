@@ -88,6 +88,40 @@ def _section(cell: Cell, row) -> str:
             f"state: {typst_str(row.state)}, reason: {reason}, meta: {meta})[\n{body}\n]\n")
 
 
+def _checklists(cell: Cell, rows) -> str:
+    """Who ticked each manual checklist item: the engineer, a headless script (said so), or
+    the operator's confirmation of a safety item for a headless run."""
+    import json
+
+    from calibkit.report import table
+
+    out = []
+    for r in rows:
+        path = cell.step_dir(r.step) / "checklist.json"
+        if r.state == "not run" or not path.is_file():
+            continue
+        try:
+            items = json.loads(path.read_text(encoding="utf-8")).get("items") or {}
+        except (OSError, ValueError):
+            continue
+        for key, rec in items.items():
+            if not isinstance(rec, dict) or not rec.get("ticked"):
+                continue
+            by = str(rec.get("by", ""))
+            who = ("a script (headless run), not a person" if by == "headless" else
+                   f"{by.split(':', 1)[1] or 'the operator'}, confirmed for a headless run"
+                   if by.startswith("operator:") else by or "?")
+            out.append((r.step, key.replace("_", " "), who, str(rec.get("time", ""))[:16]))
+    if not out:
+        return ""
+    n_script = sum(1 for o in out if o[2].startswith("a script"))
+    lead = (f"{n_script} of {len(out)} manual items were ticked by a script in a headless run: "
+            "nobody attested them.\n" if n_script else "")
+    return ("== Checklists: who ticked the manual items\n" + lead
+            + table(["Step", "Item", "Ticked by", "When (UTC)"], out,
+                    columns="(auto, 1fr, auto, auto)"))
+
+
 def _provenance(cell: Cell, rows, version: str) -> str:
     from calibkit.report import code, table
 
@@ -153,6 +187,7 @@ def report_source(cell: Cell, date: _dt.date) -> str:
     if cell.next_step() is not None:
         parts.append(f"Next: {escape(cell.next_action())}\n")
     parts += [_section(cell, r) for r in rows if r.state != "not run"]
+    parts.append(_checklists(cell, rows))
     parts.append(_provenance(cell, rows, version))
     return "\n".join(parts)
 
