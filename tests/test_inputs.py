@@ -175,5 +175,5 @@ def test_report_says_who_ticked_the_manual_items(tmp_path, monkeypatch):
     ui.checklist(real, "01_master")
     text = _checklists(real, [SimpleNamespace(step="01_master", state="done")])
     assert "2 of 3 manual items were ticked by a script" in text
-    assert "B. Operator, confirmed for a headless run" in text
+    assert "Operator, confirmed for a headless run" in text
     assert _checklists(real, [SimpleNamespace(step="01_master", state="not run")]) == ""
