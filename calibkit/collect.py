@@ -27,7 +27,7 @@ def virtual_cell(cell, **kw):
 
     Same seed → same true robot in every notebook; the scenario events recorded by the
     mastering step (a motor replaced, a zero correction entered) are replayed
-    (:func:`calibkit.mastering.open_virtual_cell`).
+    (:func:`calibkit.scenarios.open_virtual_cell`).
 
     Parameters
     ----------
@@ -36,7 +36,7 @@ def virtual_cell(cell, **kw):
     **kw
         Passed to :class:`calibkit.sim.VirtualCell` (``payload_kg``, ``config``...).
     """
-    from calibkit.mastering import open_virtual_cell
+    from calibkit.scenarios import open_virtual_cell
 
     if cell.virtual_seed is None:
         raise CellError("This is a real cell: there is no virtual cell to measure with.",

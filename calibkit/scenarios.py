@@ -325,11 +325,12 @@ def apply_to_vcell(cell, vcell):
 def open_virtual_cell(cell, **kwargs):
     """The virtual cell with its scenario applied, then the mastering replayed.
 
-    The same as :func:`calibkit.mastering.open_virtual_cell`, which applies the scenario's
-    fault to the freshly built robot *before* the ``01_master`` events (motor replacements,
-    corrections the trainee entered), so a correction that fixes the fault stays fixed.
+    The same as :func:`calibkit.workflow.virtual.master.open_virtual_cell`, which applies the
+    scenario's fault to the freshly built robot *before* the mastering events the virtual
+    operator recorded (motor replacements, corrections entered), so a correction that fixes
+    the fault stays fixed.
     """
-    from calibkit.mastering import open_virtual_cell as open_mastered
+    from calibkit.workflow.virtual.master import open_virtual_cell as open_mastered
 
     return open_mastered(cell, **kwargs)
 

@@ -10,16 +10,21 @@ re-exports their public names (``from calibkit.mastering import X`` as before):
 
 - ``geometry`` — lever arms of the joints at the tool point; the line geometry the others share.
 - ``marks`` — reference-mark mastering (:class:`MasteringCheck`, :func:`mastering_from_marks`).
-- ``virtual`` — the virtual cell's reference cartridge and scenario hooks (a motor replaced,
-  corrections entered in the controller), :func:`open_virtual_cell`.
-- ``sweeps`` — reference pose, sweep planning and measuring, :func:`split_sweeps`.
+- ``sweeps`` — sweep planning, :func:`split_sweeps`.
 - ``fits`` — circle and line fit of one sweep (:class:`CircleFit`, :class:`LineFit`).
 - ``circle_point`` — :class:`AxisModel` and :func:`circle_point_analysis` (axes, common normals,
   measured MDH table); what an axis line can and cannot tell.
 - ``nominal`` — :func:`compare_with_nominal`: axis and θ errors after a best-fit registration.
 - ``shifts`` — :func:`zero_shifts`: zero changes since the previous mastering.
-- ``results`` — the ``01_master`` result in and out (:func:`master_result`), notebook helpers.
+- ``results`` — the ``01_master`` result in and out (:func:`master_result`).
+- ``session`` — the step over the cell's files: the input kinds (``marks``, ``sweeps``, read by
+  :mod:`calibkit.io.mastering`), the sweep plan file, one mastering session (:func:`run`),
+  the result (:func:`write`).
 - ``figures`` — the sweep-circle plot and the 3D scene of the measured axes.
+
+The virtual cell's side (its reference cartridge, motor replacement, corrections typed into
+the controller, running the sweep plan) is the virtual operator
+:mod:`calibkit.workflow.virtual.master`; nothing here imports the simulator.
 
 Units: SI inside (m, rad); tables add mm / deg columns for reading.
 """
@@ -34,13 +39,11 @@ from calibkit.mastering.nominal import (DEFAULT_AXIS_TOL_DEG, DEFAULT_AXIS_TOL_M
                                         NominalComparison, compare_with_nominal)
 from calibkit.mastering.results import (after_service_summary, axis_model_from_result,
                                         baseline_from_result, has_sweeps, master_result,
-                                        plan_from_result, store_raw_table, sweep_plan,
-                                        sweeps_from_result)
+                                        plan_from_result, sweeps_from_result)
+from calibkit.mastering.session import (MasterRun, marks_table, read_plan, run, session,
+                                        sweeps_table, virtual_options, write, write_plan)
 from calibkit.mastering.shifts import ZeroShiftResult, zero_shifts
-from calibkit.mastering.sweeps import (find_reference_pose, measure_sweeps, plan_sweeps,
-                                       probe_sweep_ranges, split_sweeps)
-from calibkit.mastering.virtual import (apply_zero_correction, open_virtual_cell,
-                                        read_reference_marks, simulate_motor_replacement)
+from calibkit.mastering.sweeps import plan_sweeps, split_sweeps
 
 # public in the flat module but never in __all__: kept for attribute access, not star-exported
 from calibkit.mastering.fits import MIN_TRAVEL_M as MIN_TRAVEL_M
@@ -51,11 +54,10 @@ __all__ = [
     "MIN_CIRCLE_POINTS", "MIN_ARC_DEG", "DEFAULT_AXIS_TOL_DEG", "DEFAULT_AXIS_TOL_MM",
     "MasteringCheck", "CircleFit", "LineFit", "AxisModel", "CirclePointResult",
     "NominalComparison", "ZeroShiftResult",
-    "lever_arms", "mastering_from_marks", "read_reference_marks", "apply_zero_correction",
-    "simulate_motor_replacement", "open_virtual_cell", "find_reference_pose",
-    "probe_sweep_ranges", "plan_sweeps", "measure_sweeps", "split_sweeps", "fit_circle",
+    "lever_arms", "mastering_from_marks", "plan_sweeps", "split_sweeps", "fit_circle",
     "fit_line", "circle_point_analysis", "compare_with_nominal", "zero_shifts",
     "master_result", "axis_model_from_result", "sweeps_from_result", "plan_from_result",
-    "baseline_from_result", "plot_circles", "scene_circles", "store_raw_table", "sweep_plan",
-    "has_sweeps", "after_service_summary",
+    "baseline_from_result", "plot_circles", "scene_circles", "has_sweeps",
+    "after_service_summary", "MasterRun", "run", "write", "write_plan", "read_plan",
+    "session", "marks_table", "sweeps_table", "virtual_options",
 ]

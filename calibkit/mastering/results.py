@@ -3,9 +3,9 @@
 :func:`master_result` turns the checks and analyses into the summary, data and arrays of
 :meth:`calibkit.cell.Cell.write_result`; the ``*_from_result`` functions read them back (the
 stored sweeps are the baseline of the next :func:`~calibkit.mastering.shifts.zero_shifts`, the
-stored plan is repeated by :func:`sweep_plan`). The other notebook helpers store a measurement
-table in the cell's ``raw/`` (:func:`store_raw_table`), tell whether a result holds a baseline
-(:func:`has_sweeps`) and word the after-service check (:func:`after_service_summary`).
+stored plan is repeated by :func:`~calibkit.mastering.session.write_plan`). The other helpers
+tell whether a result holds a baseline (:func:`has_sweeps`) and word the after-service check
+(:func:`after_service_summary`).
 
 Stored arrays: ``sweep_q`` (m, n) rad / m, ``sweep_points`` (m, 3) m in the tracker frame,
 ``sweep_std`` (m,) m, ``sweep_joint`` and ``sweep_rows`` (m,), ``plan_q`` (k, n) and
@@ -24,11 +24,11 @@ from calibkit.mastering.circle_point import AxisModel, CirclePointResult, circle
 from calibkit.mastering.marks import MasteringCheck
 from calibkit.mastering.nominal import NominalComparison
 from calibkit.mastering.shifts import ZeroShiftResult
-from calibkit.mastering.sweeps import find_reference_pose, plan_sweeps
 
 
-def sweeps_to_arrays(cpa: CirclePointResult) -> dict:
-    """The sweeps of an analysis as arrays for ``cell.write_result(arrays=...)``."""
+def sweeps_to_arrays(cpa: CirclePointResult, prefix: str = "") -> dict:
+    """The sweeps of an analysis as arrays for ``cell.write_result(arrays=...)`` (names
+    prefixed with ``prefix``: ``"baseline_"`` for the sweeps a session was compared with)."""
     names = list(cpa.axis_model.joint_names)
     q, p, s, idx, rows = [], [], [], [], []
     for k, j in enumerate(names):
@@ -38,15 +38,17 @@ def sweeps_to_arrays(cpa: CirclePointResult) -> dict:
         s.append(d["std"])
         idx.append(np.full(len(d["q"]), k))
         rows.append(d["rows"])
-    return {"sweep_q": np.vstack(q), "sweep_points": np.vstack(p),
-            "sweep_std": np.concatenate(s), "sweep_joint": np.concatenate(idx),
-            "sweep_rows": np.concatenate(rows).astype(float)}
+    out = {"sweep_q": np.vstack(q), "sweep_points": np.vstack(p),
+           "sweep_std": np.concatenate(s), "sweep_joint": np.concatenate(idx),
+           "sweep_rows": np.concatenate(rows).astype(float)}
+    return {prefix + k: v for k, v in out.items()}
 
 
-def sweeps_from_result(result) -> pd.DataFrame:
-    """The sweep table stored in a ``01_master`` result (for :func:`zero_shifts`)."""
-    a = result.arrays
-    d = result.data.get("circle_point")
+def sweeps_from_result(result, prefix: str = "") -> pd.DataFrame:
+    """The sweep table stored in a ``01_master`` result (for :func:`zero_shifts`); with
+    ``prefix="baseline_"`` the baseline that result was compared with."""
+    a = {k[len(prefix):]: v for k, v in result.arrays.items() if k.startswith(prefix)}
+    d = result.data.get(prefix + "circle_point") if prefix else result.data.get("circle_point")
     if not d or "sweep_q" not in a:
         raise CalibkitError("This 01_master result holds no circle-point sweeps.",
                             where=str(result.path),
@@ -74,17 +76,18 @@ def plan_from_result(result) -> pd.DataFrame | None:
     return df
 
 
-def baseline_from_result(model, result) -> CirclePointResult:
+def baseline_from_result(model, result, prefix: str = "") -> CirclePointResult:
     """The circle-point analysis of a stored ``01_master`` result, recomputed from its sweeps
-    (the baseline of :func:`zero_shifts`)."""
-    return circle_point_analysis(model, sweeps_from_result(result),
-                                 q_ref=axis_model_from_result(result).q_ref,
+    (the baseline of :func:`zero_shifts`; ``prefix="baseline_"``: the one it was compared
+    with)."""
+    return circle_point_analysis(model, sweeps_from_result(result, prefix),
+                                 q_ref=axis_model_from_result(result, prefix).q_ref,
                                  source=f"{result.path} (stored sweeps)")
 
 
-def axis_model_from_result(result) -> AxisModel:
+def axis_model_from_result(result, prefix: str = "") -> AxisModel:
     """The :class:`AxisModel` stored in a ``01_master`` result."""
-    d = result.data.get("circle_point")
+    d = result.data.get(prefix + "circle_point")
     if not d:
         raise CalibkitError("This 01_master result holds no circle-point analysis.",
                             where=str(result.path),
@@ -112,9 +115,10 @@ def master_result(model, marks: MasteringCheck | None = None,
                   after_correction: MasteringCheck | None = None,
                   cpa: CirclePointResult | None = None,
                   nominal: NominalComparison | None = None,
-                  shifts: ZeroShiftResult | None = None, events=None,
+                  shifts: ZeroShiftResult | None = None,
                   after_service: dict | None = None, applied=None,
-                  plan: pd.DataFrame | None = None) -> tuple[dict, dict, dict]:
+                  plan: pd.DataFrame | None = None,
+                  baseline: CirclePointResult | None = None) -> tuple[dict, dict, dict]:
     """Summary, data and arrays of a ``01_master`` result.
 
     Parameters
@@ -127,14 +131,15 @@ def master_result(model, marks: MasteringCheck | None = None,
     cpa, nominal, shifts : optional
         Circle-point analysis, its comparison with the nominal model, zero shifts since the
         previous mastering.
-    events : list of dict, optional
-        Virtual-cell scenario events (replayed by :func:`open_virtual_cell`).
     after_service : dict, optional
         What the after-service check found (joint, shift, detected by).
     applied : (n,) array_like, optional
         Corrections entered in the controller, rad / m (default none).
     plan : pandas.DataFrame, optional
         The sweep plan (:func:`plan_sweeps`), kept so the next mastering repeats it.
+    baseline : CirclePointResult, optional
+        The previous mastering the shifts were computed against (its sweeps are kept, so a
+        re-analysis of the same files compares with the same baseline).
 
     Returns
     -------
@@ -187,66 +192,16 @@ def master_result(model, marks: MasteringCheck | None = None,
         data["after_service"] = dict(after_service)
         if after_service.get("joint"):
             summary["after_service_joint"] = after_service["joint"]
-    if events:
-        data["virtual_events"] = list(events)
+    if baseline is not None:
+        arrays.update(sweeps_to_arrays(baseline, prefix="baseline_"))
+        data["baseline_circle_point"] = {"axis_model": baseline.axis_model.to_dict()}
     return summary, data, arrays
 
 
-def store_raw_table(cell, step: str, kind: str, df: pd.DataFrame) -> str:
-    """Store a measurement table in the cell's ``raw/`` as CSV, named by its content.
-
-    Parameters
-    ----------
-    cell : calibkit.cell.Cell
-    step : str
-        The step that measured it (a folder of ``raw/``).
-    kind : str
-        What it is (``"marks"``, ``"sweeps"``, ``"drift"``...).
-    df : pandas.DataFrame
-
-    Returns
-    -------
-    str
-        The raw name (``"<step>/<kind>-<sha256[:12]>.csv"``), for ``write_result(inputs=...)``.
-    """
-    from calibkit.cell import sha256_bytes
-
-    blob = df.to_csv(index=False, float_format="%.12g", lineterminator="\n").encode("utf-8")
-    name = f"{step}/{kind}-{sha256_bytes(blob)[:12]}.csv"
-    cell.store_raw(name, blob, source="calibkit virtual cell" if cell.virtual_seed is not None
-                   else "calibkit")
-    return name
-
-
-def sweep_plan(vcell, model, previous=None, n_points: int = 20, step_deg: float = 5.0,
-               n_candidates: int = 8) -> pd.DataFrame:
-    """The sweep plan: the previous mastering's (to compare like with like) or a new one.
-
-    Parameters
-    ----------
-    vcell : calibkit.sim.VirtualCell
-    model : KinematicModel
-    previous : calibkit.cell.Result, optional
-        A ``01_master`` result; its stored plan is reused when it has one.
-    n_points, step_deg, n_candidates
-        For a new plan (:func:`plan_sweeps`, :func:`find_reference_pose`).
-
-    Returns
-    -------
-    pandas.DataFrame
-    """
-    if previous is not None:
-        plan = plan_from_result(previous)
-        if plan is not None and list(plan.columns[2:]) == list(model.joint_names):
-            return plan
-    q_ref, ranges = find_reference_pose(vcell, n_candidates=n_candidates, step_deg=step_deg)
-    return plan_sweeps(model, q_ref, ranges, n_points=n_points)
-
-
-def has_sweeps(result) -> bool:
+def has_sweeps(result, prefix: str = "") -> bool:
     """Whether a ``01_master`` result holds circle-point sweeps (a baseline)."""
-    return result is not None and bool(result.data.get("circle_point")) and \
-        "sweep_q" in result.arrays
+    return result is not None and bool(result.data.get(prefix + "circle_point")) and \
+        prefix + "sweep_q" in result.arrays
 
 
 def after_service_summary(joint_replaced, found: MasteringCheck, shifts: ZeroShiftResult | None,

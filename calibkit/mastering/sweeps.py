@@ -1,11 +1,9 @@
-"""The single-joint sweeps of circle-point analysis: reference pose, plan, measurement, split.
+"""The single-joint sweeps of circle-point analysis: plan and checked split.
 
 Each joint is swept alone (the others held at a reference configuration ``q_ref``) while the
-laser tracker measures an SMR on the flange. :func:`find_reference_pose` and
-:func:`probe_sweep_ranges` do the operator's job of finding a configuration from which every
-joint can be swept in sight of the tracker, :func:`plan_sweeps` lays out the joint commands and
-:func:`measure_sweeps` runs them on the virtual cell. :func:`split_sweeps` checks a sweep table
-— measured here or read from a real cell's files — and splits it into one set per swept joint
+laser tracker measures an SMR on the flange. :func:`plan_sweeps` lays out the joint commands
+(the plan the controller runs); :func:`split_sweeps` checks a sweep table read from the cell's
+files and splits it into one set per swept joint
 (drop-outs skipped; NaN readings, a held joint that moved, too few points → ``DataError``).
 
 Sweep tables have one row per point: ``sweep`` (the swept joint's name), one column per joint
@@ -21,103 +19,9 @@ import pandas as pd
 from calibkit.errors import DataError
 from calibkit.io.readers import tracker_positions
 from calibkit.mastering.fits import MIN_CIRCLE_POINTS
-from calibkit.mastering.geometry import _revolute_mask
 
 #: A joint that should be held still but moved more than this during a sweep is an error, rad/m.
 HELD_JOINT_TOL = 2e-4
-
-
-def find_reference_pose(vcell, n_candidates: int = 8, rng: np.random.Generator | None = None,
-                        max_half_span=None, step_deg: float = 5.0, min_span_deg: float = 30.0):
-    """A configuration from which every joint can be swept in sight of the tracker.
-
-    The operator's job of jogging the arm to where the tracker sees the SMR and trying each
-    joint: candidates come from the cell's pose sampler (the stand-in for an operator or a
-    planner; :meth:`~calibkit.sim.VirtualCell.random_reachable_poses`), and each is *probed*
-    by stepping every joint through its range and noting where the beam breaks
-    (:func:`probe_sweep_ranges`). The first candidate whose every visible range reaches
-    ``min_span_deg`` is taken, else the one with the largest smallest span.
-
-    Parameters
-    ----------
-    vcell : calibkit.sim.VirtualCell
-    n_candidates : int
-    rng : numpy.random.Generator, optional
-    max_half_span, step_deg : see :func:`probe_sweep_ranges`
-    min_span_deg : float
-
-    Returns
-    -------
-    q_ref : (n,) array
-        rad / m.
-    ranges : (n, 2) array
-        Visible range of each joint around ``q_ref``, rad / m.
-    """
-    rng = np.random.default_rng([vcell.seed, 0x5157]) if rng is None else rng
-    best, best_score = None, -np.inf
-    cands = vcell.random_reachable_poses(n_candidates, rng=rng, cone_margin=np.deg2rad(12.0))
-    rev = _revolute_mask(vcell.model.joint_types)
-    for q in cands:
-        ranges = probe_sweep_ranges(vcell, q, max_half_span=max_half_span, step_deg=step_deg)
-        span = ranges[:, 1] - ranges[:, 0]
-        score = float(np.min(np.where(rev, np.degrees(span), span * 1e3)))
-        if score > best_score:
-            best, best_score = (q, ranges), score
-        if score >= min_span_deg:
-            break
-    return best
-
-
-def probe_sweep_ranges(vcell, q_ref, max_half_span=None, step_deg: float = 5.0,
-                       step_m: float = 0.02) -> np.ndarray:
-    """For each joint, the range around ``q_ref`` in which the tracker keeps the SMR in sight.
-
-    Steps one joint at a time (the others at ``q_ref``) and keeps the contiguous run of visible
-    measurements that contains ``q_ref`` — what an operator does by jogging until the beam
-    breaks.
-
-    Parameters
-    ----------
-    vcell : calibkit.sim.VirtualCell (or anything with ``measure_poses`` and ``model``)
-    q_ref : (n,) array_like
-    max_half_span : (n,) array_like, optional
-        Largest excursion probed per joint, rad / m (default 60° revolute, 0.2 m prismatic).
-    step_deg, step_m : float
-        Probing step.
-
-    Returns
-    -------
-    (n, 2) array
-        Lower and upper end of each joint's visible range, rad / m (both ``q_ref`` when even
-        ``q_ref`` is not visible).
-    """
-    model = vcell.model
-    q_ref = np.asarray(q_ref, float)
-    n = model.n_joints
-    rev = _revolute_mask(model.joint_types)
-    if max_half_span is None:
-        max_half_span = np.where(rev, np.deg2rad(60.0), 0.2)
-    hs = np.broadcast_to(np.asarray(max_half_span, float), (n,))
-    out = np.tile(q_ref[:, None], (1, 2))
-    for i in range(n):
-        step = np.deg2rad(step_deg) if rev[i] else step_m
-        k = int(np.floor(hs[i] / step))
-        offs = np.arange(-k, k + 1) * step
-        vals = np.clip(q_ref[i] + offs, model.lower[i], model.upper[i])
-        vals = np.unique(vals)
-        Q = np.tile(q_ref, (len(vals), 1))
-        Q[:, i] = vals
-        vis = vcell.measure_poses(Q)["visible"].to_numpy(bool)
-        c = int(np.argmin(np.abs(vals - q_ref[i])))
-        if not vis[c]:
-            continue
-        lo = hi = c
-        while lo - 1 >= 0 and vis[lo - 1]:
-            lo -= 1
-        while hi + 1 < len(vals) and vis[hi + 1]:
-            hi += 1
-        out[i] = vals[lo], vals[hi]
-    return out
 
 
 def plan_sweeps(model, q_ref, ranges, n_points: int = 20, margin: float = 0.1,
@@ -164,29 +68,6 @@ def plan_sweeps(model, q_ref, ranges, n_points: int = 20, margin: float = 0.1,
         df.insert(0, "sweep", j)
         frames.append(df)
     return pd.concat(frames, ignore_index=True)
-
-
-def measure_sweeps(vcell, plan: pd.DataFrame, progress: bool = False) -> pd.DataFrame:
-    """Run a sweep plan on the cell and return the measurement table with its ``sweep`` column.
-
-    Parameters
-    ----------
-    vcell : calibkit.sim.VirtualCell
-    plan : pandas.DataFrame
-        From :func:`plan_sweeps`.
-    progress : bool
-
-    Returns
-    -------
-    pandas.DataFrame
-        The :meth:`~calibkit.sim.VirtualCell.measure_poses` table (joint readings, tracker
-        position in the tracker frame, ``visible``, ``t``...) plus ``sweep`` and ``index``.
-    """
-    names = list(vcell.joint_names)
-    df = vcell.measure_poses(plan[names].to_numpy(float), progress=progress)
-    df.insert(1, "sweep", plan["sweep"].to_numpy())
-    df.insert(2, "index", plan["index"].to_numpy())
-    return df
 
 
 def split_sweeps(df: pd.DataFrame, joint_names, joint_types=None,
