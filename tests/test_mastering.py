@@ -11,13 +11,14 @@ import calibkit
 from calibkit import mastering as M
 from calibkit.errors import CalibkitError, DataError
 from calibkit.sim import SimConfig, VirtualCell
+from calibkit.workflow.virtual import master as V
 
 UR = calibkit.load_model("ur10e")
 
 
 def _sweeps(vcell, n_points=12, step_deg=10.0):
-    plan = M.sweep_plan(vcell, vcell.model, n_points=n_points, step_deg=step_deg)
-    return plan, M.measure_sweeps(vcell, plan)
+    plan = V.sweep_plan(vcell, vcell.model, n_points=n_points, step_deg=step_deg)
+    return plan, V.measure_sweeps(vcell, plan)
 
 
 def _true_axes_in_tracker(vcell, sweeps):
@@ -149,7 +150,7 @@ def test_nominal_comparison_finds_a_middle_joint_zero_but_not_the_first(ideal):
     z = np.zeros(6)
     z[[0, 2]] = np.deg2rad(0.1)
     vc.robot.zero_offsets = z
-    cpa = M.circle_point_analysis(UR, M.measure_sweeps(vc, plan))
+    cpa = M.circle_point_analysis(UR, V.measure_sweeps(vc, plan))
     nc = M.compare_with_nominal(UR, cpa, tol_deg=0.02)
     t = nc.table
     assert t.loc["elbow_joint", "theta_error_deg"] == pytest.approx(0.1, abs=0.015)
@@ -162,13 +163,13 @@ def test_zero_shift_after_a_motor_replacement_is_recovered(rigid):
     """Same sweeps again after a 0.25° zero jump on wrist 1: the shift is recovered within
     0.003° and only that joint is flagged; with no change nothing is."""
     vc, plan, _, cpa, _ = rigid
-    same = M.zero_shifts(cpa, M.measure_sweeps(vc, plan))
+    same = M.zero_shifts(cpa, V.measure_sweeps(vc, plan))
     assert same.changed == [] and same.consistent and same.matched
     truth_before = vc.robot.zero_offsets.copy()
-    M.simulate_motor_replacement(vc, "wrist_1_joint", np.deg2rad(0.25))
+    V.simulate_motor_replacement(vc, "wrist_1_joint", np.deg2rad(0.25))
     try:
         assert vc.robot.zero_offsets[3] - truth_before[3] == pytest.approx(np.deg2rad(0.25))
-        zs = M.zero_shifts(cpa, M.measure_sweeps(vc, plan))
+        zs = M.zero_shifts(cpa, V.measure_sweeps(vc, plan))
     finally:
         vc.robot.zero_offsets = truth_before
     assert zs.changed == ["wrist_1_joint"]
@@ -181,7 +182,7 @@ def test_zero_shift_after_a_motor_replacement_is_recovered(rigid):
 def test_a_moved_tracker_is_not_mistaken_for_zero_shifts(rigid):
     """New sweeps seen from a tracker moved by 2 mm / 0.05°: the fit says it is inconsistent."""
     vc, plan, _, cpa, _ = rigid
-    new = M.measure_sweeps(vc, plan)
+    new = V.measure_sweeps(vc, plan)
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_rotvec([0.0, np.deg2rad(0.05), 0.0]).as_matrix()
@@ -199,12 +200,12 @@ def test_reference_marks_find_and_fix_the_true_zero_errors():
     errors are below 0.01°."""
     vc = VirtualCell(UR, seed=3)
     z0 = vc.robot.zero_offsets.copy()
-    chk = M.mastering_from_marks(UR, M.read_reference_marks(vc), tol_deg=0.02)
+    chk = M.mastering_from_marks(UR, V.read_reference_marks(vc), tol_deg=0.02)
     assert np.degrees(np.abs(chk.corrections - z0)).max() < 0.01
     expected_fail = [j for j, z in zip(UR.joint_names, z0) if abs(np.degrees(z)) > 0.03]
     assert set(expected_fail) <= set(chk.failing)
-    M.apply_zero_correction(vc, chk.corrections)
-    again = M.mastering_from_marks(UR, M.read_reference_marks(vc), tol_deg=0.02)
+    V.apply_zero_correction(vc, chk.corrections)
+    again = M.mastering_from_marks(UR, V.read_reference_marks(vc), tol_deg=0.02)
     assert again.ok and again.summary()["max_zero_error_deg"] < 0.002
     assert np.degrees(np.abs(vc.robot.zero_offsets)).max() < 0.01
     # tool effect = |correction| · lever arm at the tool point
@@ -253,7 +254,7 @@ def test_bad_sweeps_give_clear_errors(ideal):
 
     _, plan, _ = ideal
     vc = VirtualCell(UR, seed=5, config=SimConfig.error_free())
-    sweeps = M.measure_sweeps(vc, plan)
+    sweeps = V.measure_sweeps(vc, plan)
     moved = sweeps.copy()
     rows = np.flatnonzero(moved["sweep"] == "elbow_joint")
     moved.loc[rows[5], "wrist_2_joint"] += 0.01
@@ -294,9 +295,9 @@ tool: {xyz: [0.1, 0, 0], rpy: [0, 1.5708, 0]}
                      tracker2base=T, target2tool=np.eye(4),
                      tracker_options={"acceptance_half_angle": np.deg2rad(80)})
     vc.tracker.target2tool[:3, 3] = [0.06, 0.0, 0.02]
-    ranges = M.probe_sweep_ranges(vc, q_ref, max_half_span=[0.3, 0.6, 0.6])
+    ranges = V.probe_sweep_ranges(vc, q_ref, max_half_span=[0.3, 0.6, 0.6])
     plan = M.plan_sweeps(model, q_ref, ranges, n_points=12)
-    sweeps = M.measure_sweeps(vc, plan)
+    sweeps = V.measure_sweeps(vc, plan)
     cpa = M.circle_point_analysis(model, sweeps)
     r = vc.robot
     r._fk(vc.last_truth["q_true"][0])
@@ -309,36 +310,38 @@ tool: {xyz: [0.1, 0, 0], rpy: [0, 1.5708, 0]}
 
 # ---- cell, provenance, report --------------------------------------------------------------
 def test_after_service_marks_identify_and_validate_stale(virtual_cell_factory):
-    """A new 01_master after a motor replacement makes 04 and 08 stale; the replayed virtual
-    cell then carries the scenario (zero jump, then its correction)."""
+    """A later mastering after a motor replacement (the virtual operator replaces it first)
+    is read from its own files, finds the joint by the marks and by the sweeps against the
+    stored baseline, and makes 04 and 08 stale; the replayed virtual cell carries the events."""
     cell = virtual_cell_factory("service", seed=4)
-    model = cell.model()
-    vc = M.open_virtual_cell(cell)
-    chk = M.mastering_from_marks(model, M.read_reference_marks(vc))
-    M.apply_zero_correction(vc, chk.needed)
-    s, d, a = M.master_result(model, chk, events=vc.scenario_events, applied=chk.needed)
-    cell.write_result("01_master", s, d, a)
+    V.produce(cell, n_points=8, step_deg=10.0)
+    M.write(cell, M.run(cell))
     cell.write_result("03_collect", {"n_poses": 10})
     cell.write_result("04_identify", {"rms_mm": 0.05})
     cell.write_result("08_validate", {"ap_mm": 0.1})
     assert {r.step: r.state for r in cell.status()}["08_validate"] == "done"
-
-    M.simulate_motor_replacement(vc, "elbow_joint", np.deg2rad(0.3))
-    found = M.mastering_from_marks(model, M.read_reference_marks(vc))
-    assert found.failing == ["elbow_joint"]
-    assert found.table.loc["elbow_joint", "correction_deg"] == pytest.approx(0.3, abs=0.005)
-    M.apply_zero_correction(vc, found.needed)
-    fixed = M.mastering_from_marks(model, M.read_reference_marks(vc))
-    svc = M.after_service_summary("elbow_joint", found, None, np.deg2rad(0.3))
-    s, d, a = M.master_result(model, found, fixed, events=vc.scenario_events,
-                              after_service=svc, applied=found.needed)
-    cell.write_result("01_master", s, d, a)
+    assert M.virtual_options(cell, None, "elbow_joint")["measure"]
+    new = V.produce(cell, n_points=8, step_deg=10.0, service_joint="elbow_joint",
+                    service_shift_deg=0.3)
+    assert len(new) == 4 and not M.virtual_options(cell, None, "elbow_joint").get("measure")
+    run = M.run(cell, service_joint="elbow_joint")
+    assert run.check.failing == ["elbow_joint"] and run.final.ok
+    assert run.check.table.loc["elbow_joint", "correction_deg"] == pytest.approx(0.3, abs=0.005)
+    assert run.shifts.changed == ["elbow_joint"]
+    assert run.shifts.table.loc["elbow_joint", "shift_deg"] == pytest.approx(0.3, abs=0.01)
+    assert "elbow_joint" in run.service["text"]
+    M.write(cell, run)
     state = {r.step: r for r in cell.status()}
     assert state["04_identify"].state == "stale" and "01_master" in state["04_identify"].reason
     assert state["08_validate"].state == "stale"
     assert state["01_master"].state == "done"
-    replay = M.open_virtual_cell(cell)
-    np.testing.assert_allclose(replay.robot.zero_offsets, vc.robot.zero_offsets, atol=1e-15)
+    # re-running on the same files re-analyses that session against the same baseline
+    again = M.run(cell, service_joint="elbow_joint")
+    assert again.session.reanalysis and again.shifts.changed == ["elbow_joint"]
+    replay = V.open_virtual_cell(cell)
+    assert [e["kind"] for e in replay.scenario_events] == [
+        "zero_correction", "motor_replacement", "zero_correction"]
+    assert abs(np.degrees(replay.robot.zero_offsets[2])) < 0.02
 
 
 def test_master_result_roundtrip_and_report_section(rigid, tmp_path):
@@ -349,9 +352,9 @@ def test_master_result_roundtrip_and_report_section(rigid, tmp_path):
 
     vc, plan, sweeps, cpa, _ = rigid
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=11)
-    chk = M.mastering_from_marks(UR, M.read_reference_marks(vc))
+    chk = M.mastering_from_marks(UR, V.read_reference_marks(vc))
     nc = M.compare_with_nominal(UR, cpa, n_samples=0)
-    s, d, a = M.master_result(UR, chk, None, cpa, nc, events=[], plan=plan)
+    s, d, a = M.master_result(UR, chk, None, cpa, nc, plan=plan)
     cell.write_result("01_master", s, d, a)
     res = cell.read_result("01_master")
     assert M.has_sweeps(res)

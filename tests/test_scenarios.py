@@ -84,9 +84,11 @@ def test_apply_scenario_refuses_bad_input(tmp_path):
 def test_motor_swap_j3_fails_the_reference_mark_check_on_joint_3_only(ur10e):
     ok_cell = VirtualCell(ur10e, seed=SEED)
     scenarios._motor_swap_j3(ok_cell, 0.0)  # the same mastered robot, without the bad swap
-    good = mastering.mastering_from_marks(ur10e, mastering.read_reference_marks(ok_cell))
+    from calibkit.workflow.virtual.master import read_reference_marks
+
+    good = mastering.mastering_from_marks(ur10e, read_reference_marks(ok_cell))
     bad = mastering.mastering_from_marks(
-        ur10e, mastering.read_reference_marks(faulted(ur10e, "motor_swap_j3")))
+        ur10e, read_reference_marks(faulted(ur10e, "motor_swap_j3")))
     assert good.ok and good.failing == []
     assert not bad.ok and bad.failing == ["elbow_joint"]
     assert bad.table.loc["elbow_joint", "correction_deg"] == pytest.approx(0.2, abs=0.01)
