@@ -18,6 +18,8 @@ Each figure is printed beside a baseline computed in the same run:
 5. **Real data** — :func:`calibkit.thermal.drift_from_log` on the IPA UR10 series B, C, D
    (temperature column, no repeated pose, mangled timestamps), after a frames-only
    registration and after a full identification.
+6. **Files** — the sample session (``sample_data/01_master``) through the readers and the step
+   on a real-type cell, against the truth of its seed (no public real mastering data exists).
 
 Run::
 
@@ -38,6 +40,7 @@ import calibkit
 from calibkit import mastering as M
 from calibkit import thermal as TH
 from calibkit.sim import SimConfig, VirtualCell
+from calibkit.workflow.virtual import master as V
 
 UR = calibkit.load_model("ur10e")
 
@@ -98,7 +101,7 @@ def bench_marks(seeds):
     for s in seeds:
         vc = VirtualCell(UR, seed=s)
         z = vc.robot.zero_offsets.copy()
-        chk = M.mastering_from_marks(UR, M.read_reference_marks(vc))
+        chk = M.mastering_from_marks(UR, V.read_reference_marks(vc))
         rows.append((np.degrees(np.abs(chk.corrections - z)), np.degrees(np.abs(z))))
     err = np.array([r[0] for r in rows])
     base = np.array([r[1] for r in rows])
@@ -118,13 +121,13 @@ def bench_zero_shifts(seeds, n_points, nest=None, label=""):
     for s in seeds:
         vc = VirtualCell(UR, seed=s, target2tool=nest)
         vc.warm_up(3 * 3600)
-        plan = M.sweep_plan(vc, UR, n_points=n_points)
-        cpa = M.circle_point_analysis(UR, M.measure_sweeps(vc, plan))
+        plan = V.sweep_plan(vc, UR, n_points=n_points)
+        cpa = M.circle_point_analysis(UR, V.measure_sweeps(vc, plan))
         e_row, n_row = [], []
         for i, j in enumerate(UR.joint_names):
             z0 = vc.robot.zero_offsets.copy()
-            M.simulate_motor_replacement(vc, j, shift)
-            new = M.measure_sweeps(vc, plan)
+            V.simulate_motor_replacement(vc, j, shift)
+            new = V.measure_sweeps(vc, plan)
             zs = M.zero_shifts(cpa, new)
             vc.robot.zero_offsets = z0
             e_row.append(np.degrees(abs(zs.shifts[i] - shift)))
@@ -150,8 +153,8 @@ def bench_axes(seeds, n_points):
     for s in seeds:
         vc = VirtualCell(UR, seed=s, config=SimConfig().with_(compliance=False))
         vc.warm_up(3 * 3600)
-        plan = M.sweep_plan(vc, UR, n_points=n_points)
-        sweeps = M.measure_sweeps(vc, plan)
+        plan = V.sweep_plan(vc, UR, n_points=n_points)
+        sweeps = V.measure_sweeps(vc, plan)
         truth = _true_axes(vc, sweeps)
         cpa = M.circle_point_analysis(UR, sweeps)
         poe.append([_angle_deg(cpa.axis_model.directions[i], truth[i]) for i in range(6)])
@@ -216,6 +219,33 @@ def bench_ipa():
             print(f"      {r.message}")
 
 
+def bench_files(seed: int = 7):
+    """6. The file path: the sample session's files (sample_data/01_master) through the readers
+    and the step on a real-type cell, against the truth of the seed that wrote them."""
+    from calibkit import inputs
+    from calibkit.cell import Cell
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data" / "01_master"
+    print("\n6. Files: sample_data/01_master imported into a real-type cell (no simulator)")
+    if not sample.is_dir():
+        print(f"   skipped: {sample} not found")
+        return
+    cell = Cell.create(Path(tempfile.mkdtemp()) / "c", robot="ur10e")
+    for name, role in (("marks_as_found.csv", "as_found"),
+                       ("marks_after_correction.csv", "after_correction"), ("sweeps.csv", None)):
+        inputs.import_file(cell, "master", sample / name, role=role)
+    t0 = time.perf_counter()
+    run = M.run(cell)
+    dt = time.perf_counter() - t0
+    truth = VirtualCell(UR, seed=seed).robot.zero_offsets
+    err = np.degrees(np.abs(run.check.corrections - truth))
+    print(f"   |mark correction - true zero error|: max {err.max():.4f} deg "
+          f"(no mastering: {np.degrees(np.abs(truth)).max():.4f} deg); circle RMS "
+          f"{run.cpa.summary()['circle_rms_mm'] * 1e3:.1f} um; step {dt:.2f} s")
+    print("   No public real data set of reference-mark readings or circle-point sweeps exists;"
+          " for your own: calibkit import CELL master FILE, then M.run(cell).")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=4)
@@ -228,6 +258,7 @@ def main(argv=None):
     bench_zero_shifts(seeds, a.points, nest=offset_nest(), label="b (SMR 100 mm off-axis)")
     bench_axes(seeds, a.points)
     bench_tau(seeds)
+    bench_files()
     if not a.quick:
         bench_ipa()
 

@@ -34,7 +34,7 @@ def plan_sweeps(model, q_ref, ranges, n_points: int = 20, margin: float = 0.1,
     q_ref : (n,) array_like
         Reference configuration (every joint but the swept one stays here), rad / m.
     ranges : (n, 2) array_like
-        Range of each joint's sweep, rad / m (e.g. from :func:`probe_sweep_ranges`).
+        Range of each joint's sweep, rad / m (visible to the tracker).
     n_points : int
         Points per sweep.
     margin : float
@@ -106,7 +106,7 @@ def split_sweeps(df: pd.DataFrame, joint_names, joint_types=None,
     missing = [c for c in need if c not in df.columns]
     if missing:
         raise DataError(f"The sweep table lacks the column(s) {missing}.", where=source,
-                        fix="measure with measure_sweeps, or add a 'sweep' column naming the "
+                        fix="add a 'sweep' column naming the "
                             "joint each row sweeps.")
     out = {}
     rows_all = df["pose"].to_numpy() if "pose" in df.columns else np.arange(len(df))
