@@ -77,7 +77,7 @@ def test_residual_jacobian_matches_finite_differences(ur10e):
     cell, tr, _ = measured(model, SimConfig(), n_train=8, n_val=1, seed=3, payload=5.0)
     tr2 = MeasurementSet(tr.joint_names, tr.q, np.stack([tr.points[:, 0], tr.points[:, 0] + 0.01], 1))
     captured = {}
-    import calibkit.identify as ident
+    import calibkit.identify.solver as ident  # the module whose _solve the stages call
 
     real = ident._solve
 
@@ -220,7 +220,7 @@ def test_position_error_stats_known_answer():
 
 def test_six_dof_probe_orientation_is_fitted_and_jacobian_exact(ur10e):
     """6-DoF probe: orientation residuals fitted (target rotation found), analytic = FD Jacobian."""
-    import calibkit.identify as ident
+    import calibkit.identify.solver as ident  # the module whose _solve the stages call
 
     cell = VirtualCell(ur10e, seed=4, config=SimConfig().with_(compliance=False), six_dof=True)
     tr = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(40)))
