@@ -1,8 +1,10 @@
-"""URDF → :class:`~calibkit.kinematics.KinematicModel`, through pinocchio.
+"""URDF through pinocchio: :class:`PinocchioChain`, a parsed URDF with its active joints.
 
 pinocchio parses the URDF and gives the joint axis lines at the reference configuration
-(active joints at zero, every other joint at its neutral value); the chain is then rewritten in
-MDH/Hayati form with exactly the same forward kinematics (:func:`mdh_from_axes`).
+(active joints at zero, every other joint at its neutral value);
+:func:`calibkit.kinematics.from_urdf.load_urdf` rewrites the chain in MDH/Hayati form with
+exactly the same forward kinematics (:func:`~calibkit.kinematics.mdh_from_axes`). This module
+imports nothing from :mod:`calibkit.kinematics`: the dependency goes one way (kinematics → urdf).
 """
 
 from __future__ import annotations
@@ -13,8 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.errors import ModelError
-from calibkit.kinematics import (DEFAULT_PARALLEL_TOL, KinematicModel, LinkInertial,
-                                 mdh_from_axes)
 
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
              "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
@@ -170,43 +170,3 @@ class PinocchioChain:
             dirs.append(M.rotation @ (local / np.linalg.norm(local)))
         tool = (base_inv * d.oMf[self.tool_fid]).homogeneous
         return np.array(points), np.array(dirs), tool, qp
-
-
-def load_urdf(path, base_frame=None, tool_frame=None, joints=None, hayati=None,
-              parallel_tol: float = DEFAULT_PARALLEL_TOL) -> KinematicModel:
-    """Load a URDF as an MDH/Hayati :class:`KinematicModel` (see :func:`calibkit.load_model`)."""
-    pin_chain = PinocchioChain(path, base_frame, tool_frame, joints)
-    points, dirs, tool, qp = pin_chain.axes_at_zero()
-    lo, hi = pin_chain.limits()
-    mdh_joints, base, tool_nom, frames = mdh_from_axes(
-        pin_chain.joint_names, pin_chain.types, points, dirs, tool, lo, hi, parallel_tol, hayati)
-    inertials = _link_inertials(pin_chain, frames, qp)
-    name = pin_chain.model.name or (Path(str(path)).stem if not str(path).lstrip().startswith("<") else "urdf")
-    return KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path))
-
-
-def _link_inertials(chain: PinocchioChain, frames: np.ndarray, qp):
-    """Inertia of everything rigidly carried by each active joint, in its MDH frame at zero."""
-    pin = chain.pin
-    m, d = chain.model, chain.data
-    pin.forwardKinematics(m, d, qp)
-    base_inv = d.oMf[chain.base_fid].inverse()
-    active = {jid: k for k, jid in enumerate(chain.joint_ids)}
-    total = [pin.Inertia.Zero() for _ in chain.joint_ids]
-    for jid in range(1, m.njoints):
-        a = jid
-        while a > 0 and a not in active:
-            a = m.parents[a]
-        if a == 0:
-            continue
-        k = active[a]
-        frame_k = pin.SE3(frames[k][:3, :3], frames[k][:3, 3])
-        placement = frame_k.inverse() * base_inv * d.oMi[jid]
-        total[k] = total[k] + placement.act(m.inertias[jid])
-    out = []
-    for I in total:
-        if I.mass <= 0:
-            out.append(None)
-            continue
-        out.append(LinkInertial(float(I.mass), np.array(I.lever), np.array(I.inertia)))
-    return out if any(x is not None for x in out) else None
