@@ -26,6 +26,9 @@ re-exports their public names (``from calibkit.handeye import X`` as before):
   :func:`store_session` (into the cell's ``raw/``).
 - ``step`` — :func:`calibrate_handeye`, the whole step, and its :class:`HandEyeResult`.
 - ``datasets`` — real data: :func:`figaroh_ur10_handeye`, :func:`ipa_handeye`.
+- ``files`` — the step's input kinds (``raw/07_handeye/``: poses, images, intrinsics) and
+  :func:`assemble` (images paired with poses by file name); ``config`` — the board and setup
+  from ``cell.yaml``; ``workflow`` — :func:`run_step` / :func:`write_step` (notebook 07).
 
 Units: SI inside (m, rad); tables and summaries add mm / deg (the key or column says which).
 """
@@ -43,6 +46,9 @@ from calibkit.handeye.sessions import HandEyeSession, store_session
 from calibkit.handeye.solvers import (ALL_METHODS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS,
                                       MethodResult, closed_form, loop_residuals, solve_opencv)
 from calibkit.handeye.step import HandEyeResult, calibrate_handeye
+from calibkit.handeye.config import board_for_cell, set_handeye, setup_for_cell
+from calibkit.handeye.files import HandEyeViews, assemble
+from calibkit.handeye.workflow import HandEyeRun, run_step, write_step
 
 __all__ = [
     "SETUPS", "INTRINSIC_NAMES", "HAND_EYE_METHODS", "ROBOT_WORLD_METHODS", "ALL_METHODS",
@@ -52,5 +58,6 @@ __all__ = [
     "loop_residuals", "RefineResult", "refine", "recommend_views", "plan_views",
     "HandEyeResult", "calibrate_handeye", "HandEyeSession", "rotation_angle_deg",
     "figaroh_ur10_handeye", "ipa_handeye", "store_session", "robot_sigma_from_accuracy",
-    "transform_error",
+    "transform_error", "board_for_cell", "set_handeye", "setup_for_cell", "HandEyeViews",
+    "assemble", "HandEyeRun", "run_step", "write_step",
 ]

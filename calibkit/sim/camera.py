@@ -33,7 +33,7 @@ from calibkit.errors import DataError
 from calibkit.vision import CameraIntrinsics, CharucoBoardSpec, project_points
 
 __all__ = ["RenderConfig", "VirtualCamera", "HandEyeRig", "make_rig", "default_intrinsics",
-           "capture_session"]
+           "capture_session", "CapturedSession"]
 
 
 @dataclass(frozen=True)
@@ -383,6 +383,47 @@ def make_rig(cell, setup: str = "eye_in_hand", board: CharucoBoardSpec | None = 
                       meta={"seed": seed, "mount_error": list(mount_error)})
 
 
+@dataclass
+class CapturedSession:
+    """What a hand-eye session on the virtual cell records: the controller's joint readings
+    and one image per pose (what a real session exports; files are written by the virtual
+    operator, :mod:`calibkit.workflow.virtual.handeye`).
+
+    Attributes
+    ----------
+    joint_names : list of str
+    q : (N, n) array
+        Joint readings, rad / m.
+    images : list of (H, W) uint8 arrays
+    source : str
+    """
+
+    joint_names: list
+    q: np.ndarray
+    images: list
+    source: str = ""
+
+    @property
+    def n_poses(self) -> int:
+        return len(self.q)
+
+    @property
+    def pose_ids(self) -> np.ndarray:
+        return np.arange(self.n_poses)
+
+    @property
+    def image_names(self) -> list:
+        return [f"img_{i:03d}.png" for i in range(self.n_poses)]
+
+    def poses_csv(self, image_names=None) -> str:
+        """The robot log as CSV text: ``pose, image, <joints...>`` (rad / m)."""
+        names = image_names or self.image_names
+        lines = ["pose,image," + ",".join(self.joint_names)]
+        for k in range(self.n_poses):
+            lines.append(f"{k},{names[k]}," + ",".join(f"{v:.12g}" for v in self.q[k]))
+        return "\n".join(lines) + "\n"
+
+
 def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
     """Drive the virtual robot through ``q_cmd`` and take one image at each pose.
 
@@ -401,12 +442,11 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
 
     Returns
     -------
-    session : calibkit.handeye.HandEyeSession
+    session : CapturedSession
     truth : dict
         ``flange2base`` (N, 4, 4) true flange poses (pinocchio truth), ``target2cam``
         (N, 4, 4) true board poses, ``q_true`` (N, n).
     """
-    from calibkit.handeye import HandEyeSession
     from calibkit.notebook import progress_bar
 
     q_cmd = np.asarray(q_cmd, dtype=float).reshape(-1, len(cell.joint_names))
@@ -422,7 +462,7 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
         F.append(cell.robot.true_tool2base(qa))
         bar.update(1)
     bar.close()
-    session = HandEyeSession(list(cell.joint_names), np.array(readings), images,
-                             source=f"virtual cell ({cell.model.name}, {rig.setup})")
+    session = CapturedSession(list(cell.joint_names), np.array(readings), images,
+                              source=f"virtual cell ({cell.model.name}, {rig.setup})")
     return session, {"flange2base": np.array(F), "target2cam": np.array(C),
                      "q_true": np.array(qt)}
