@@ -394,7 +394,8 @@ def _sniff_kind(path: Path) -> str | None:
                               for x in nums):
         return "matrices"
     cols = [c.strip().strip('"') for c in re.split(r"[,;\t]", head.header)]
-    if any(c.lower() in IMAGE_COLUMNS for c in cols) or _groups(cols):
+    if (any(c.lower() in IMAGE_COLUMNS for c in cols) or _groups(cols)
+            or sum(bool(_JOINT.match(c)) for c in cols) >= 2):
         return "calibkit"
     return None
 
