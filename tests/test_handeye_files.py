@@ -18,7 +18,7 @@ from calibkit.cell import Cell
 from calibkit.errors import CellError, DataError
 from calibkit.io.camera import read_image, read_intrinsics, write_intrinsics
 from calibkit.io.handeye import read_handeye_poses, sniff_handeye_poses, write_handeye_poses
-from calibkit.vision import CameraIntrinsics, CharucoBoardSpec
+from calibkit.vision import CameraIntrinsics
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / "sample_data" / "07_handeye"
