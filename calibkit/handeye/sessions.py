@@ -2,8 +2,8 @@
 
 :class:`HandEyeSession` keeps a missing image as None in its place (image i stays with pose i),
 writes and reads the exported folder (``poses.csv`` and one PNG per image);
-:func:`store_session` stores it in the cell's ``raw/`` exactly as exported, under a content
-hash.
+:func:`store_session` stores it as the step's input files (``raw/07_handeye/poses/`` and
+``images/``), which the step reads like an import.
 
 Shapes and units: joint readings (N, n) rad / m; images (H, W) uint8.
 """
@@ -112,37 +112,28 @@ class HandEyeSession:
 
 
 def store_session(cell, session: HandEyeSession, prefix: str = "07_handeye") -> list:
-    """Store a session's robot log and images in the cell's ``raw/`` exactly as exported.
+    """Store a session's robot log and images in the cell as the step's input files.
 
-    The files go to ``raw/<prefix>/<session id>/`` (``poses.csv`` and one PNG per image), the
-    session id being the first 12 hex of the sha256 of the log and the images, so that another
-    session never collides with this one (raw data is never overwritten).
+    The log goes to ``raw/07_handeye/poses/poses.csv`` and each image to
+    ``raw/07_handeye/images/<name>`` (PNG), exactly as :func:`calibkit.inputs.store_input`
+    stores an import: the same file again is stored once; another file under a taken name gets
+    ``_2`` (raw data is never overwritten).
 
     Returns
     -------
     list of str
         The raw names stored (pass them as ``inputs=`` to ``cell.write_result``).
     """
-    import hashlib
+    from calibkit.inputs import store_input
 
-    pngs = []
-    for img in session.images:
+    names = [store_input(cell, prefix, "poses", session.poses_csv().encode("utf-8"),
+                         "poses.csv", source=session.source or "session")]
+    for name, img in zip(session.image_names, session.images):
         if img is None:
-            pngs.append(None)
             continue
         ok, buf = cv2.imencode(".png", img)
         if not ok:
             raise DataError("An image could not be encoded as PNG.", where="store_session")
-        pngs.append(buf.tobytes())
-    log = session.poses_csv().encode("utf-8")
-    h = hashlib.sha256(log)
-    for b in pngs:
-        if b is not None:
-            h.update(b)
-    sid = h.hexdigest()[:12]
-    names = [cell.store_raw(f"{prefix}/{sid}/poses.csv", log, source=session.source or "session")]
-    for name, b in zip(session.image_names, pngs):
-        if b is not None:
-            names.append(cell.store_raw(f"{prefix}/{sid}/{name}", b,
-                                        source=session.source or "session"))
-    return [str(p.relative_to(cell.path / "raw")).replace("\\", "/") for p in names]
+        names.append(store_input(cell, prefix, "images", buf.tobytes(), name,
+                                 source=session.source or "session"))
+    return names

@@ -261,6 +261,8 @@ def handeye_section(cell, result) -> str:
     out.append("\n\n")
     if d.get("board"):
         out.append(escape(f"Board: {d['board'].get('description', '')}.") + "\n\n")
+    if d.get("inputs_read"):  # units and directions as read, detected or stated
+        out.append(escape("Inputs read: " + "; ".join(d["inputs_read"]) + ".") + "\n\n")
 
     # ---- the answer
     out.append(f"=== {escape(x_name)}\n")
