@@ -568,7 +568,7 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
             ok = np.all(zfun(x) >= -1e-9)
         return bool(ok)
 
-    from calibkit.notebook import progress_bar
+    from calibkit.progress import progress_bar
 
     best_x, best_f, first_f, history, iters = None, np.inf, None, [], 0
     bar = progress_bar(int(opts["n_starts"]), "excitation design (optimisation starts)",

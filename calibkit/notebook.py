@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Iterable
 
 from calibkit.errors import CalibkitError
+from calibkit.progress import progress_bar  # noqa: F401  (notebooks' progress bars)
 
 __all__ = [
     "CELL_ENV",
@@ -249,16 +250,3 @@ def _main(argv: Iterable[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(_main())
-
-
-def progress_bar(total: int, desc: str, enabled: bool = True):
-    """A ``tqdm.auto`` progress bar for long work (a widget in Jupyter, text in a terminal).
-
-    Silent when ``enabled`` is False, in CI (``$CI`` set) and in smoke mode, so test logs and
-    executed notebooks stay clean.
-    """
-    from tqdm.auto import tqdm
-
-    quiet = (not enabled) or bool(os.environ.get("CI")) or smoke_mode()
-    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
-

@@ -217,7 +217,7 @@ def test_strip_outputs_makes_a_notebook_clean(tmp_path):
 
 def test_progress_bar_is_silent_in_ci_and_smoke_mode(monkeypatch):
     """Long work shows a tqdm bar, except in CI, in smoke mode, or when disabled."""
-    from calibkit.notebook import progress_bar
+    from calibkit.progress import progress_bar
 
     monkeypatch.delenv("CI", raising=False)
     monkeypatch.delenv("CALIBKIT_SMOKE", raising=False)

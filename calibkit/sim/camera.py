@@ -447,7 +447,7 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
         ``flange2base`` (N, 4, 4) true flange poses (pinocchio truth), ``target2cam``
         (N, 4, 4) true board poses, ``q_true`` (N, n).
     """
-    from calibkit.notebook import progress_bar
+    from calibkit.progress import progress_bar
 
     q_cmd = np.asarray(q_cmd, dtype=float).reshape(-1, len(cell.joint_names))
     readings, images, F, C, qt = [], [], [], [], []

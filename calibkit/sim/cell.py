@@ -165,7 +165,7 @@ class VirtualCell:
             except DataError as e:
                 raise DataError(e.what, where=f"pose {i}, {e.where}", fix=e.fix) from None
         rows, q_true, t2b = [], [], []
-        from calibkit.notebook import progress_bar
+        from calibkit.progress import progress_bar
 
         bar = progress_bar(len(q_cmd), "measuring poses", enabled=progress)
         for i, q in enumerate(q_cmd):
