@@ -25,7 +25,7 @@ from calibkit.frames.base_frame import base_from_tracker
 from calibkit.frames.chain import FrameChain, teaching_chain
 from calibkit.frames.estimate import FrameEstimate, FrameWarning, check_frame
 from calibkit.frames.lie import adjoint, exp6, hat, log6
-from calibkit.frames.portability import portability_check
+from calibkit.frames.portability import portability_check, portability_from_touches
 from calibkit.frames.registration import register_points, umeyama, unit_hint
 from calibkit.frames.three_points import frame_from_3_points, frame_from_points_touched
 
@@ -33,4 +33,5 @@ __all__ = [
     "FrameEstimate", "FrameChain", "FrameWarning", "adjoint", "exp6", "log6", "hat",
     "check_frame", "umeyama", "register_points", "base_from_tracker", "frame_from_3_points",
     "frame_from_points_touched", "unit_hint", "teaching_chain", "portability_check",
+    "portability_from_touches",
 ]

@@ -12,9 +12,11 @@ a fixture that can be knocked.
 - :class:`VirtualFixture` — a work-piece fixture with three frame marks and program features,
   which can be moved (the "re-teach only the work object" demonstration).
 
-These are simulators, not analysis: nothing here is used by the step functions. The controller
-side of the operator (its inverse kinematics, the 3-point frame it teaches) is the analysis
-code's, imported where it is used.
+These are simulators, not analysis: nothing here is used by the step functions, and nothing
+here needs the step (:mod:`calibkit.tcp`, :mod:`calibkit.frames`). The controller's inverse
+kinematics is :func:`calibkit.compensate.inverse_kinematics`. The engineer's side (teaching a
+work object from the touched points, the files) is the virtual operator's,
+:mod:`calibkit.workflow.virtual.tcp_frames`.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from calibkit import se3
-from calibkit.errors import CalibkitError, DataError
+from calibkit.errors import DataError
 
 __all__ = ["TouchOperator", "VirtualWorld", "VirtualFixture", "HOME_POSES", "TOOL_DOWN"]
 
@@ -42,9 +44,13 @@ TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
 
 
 def _check_frame(T, where: str) -> np.ndarray:
-    from calibkit.frames import check_frame  # the same validation as user-given frames
-
-    return check_frame(T, where)
+    """A finite, proper rigid transform (4, 4); DataError otherwise."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not se3.is_rotation(T[:3, :3]) \
+            or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise DataError("Not a finite, right-handed rigid transform (4x4).", where=where,
+                        fix="give a homogeneous transform (m).")
+    return T
 
 
 class _KinematicController:
@@ -151,15 +157,19 @@ class TouchOperator:
 
     def _seed(self, flange2base):
         """Controller-model IK from home, approached in steps (continuation) for robustness."""
+        from scipy.spatial.transform import Slerp
+
         from calibkit.compensate import inverse_kinematics  # the controller's IK
-        from calibkit.frames import exp6, log6
 
         km = self.model.model
         q = self.q_home[None].copy()
         T0 = km.fk(q)[0]
-        xi = log6(se3.inverse(T0) @ flange2base)
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], flange2base[:3, :3]]))
         for s in np.linspace(0.25, 1.0, 4):
-            q, ok = inverse_kinematics(km, (T0 @ exp6(s * xi))[None], q)
+            T = np.eye(4)
+            T[:3, :3] = slerp([s]).as_matrix()[0] if s < 1 else flange2base[:3, :3]
+            T[:3, 3] = (1 - s) * T0[:3, 3] + s * flange2base[:3, 3]
+            q, ok = inverse_kinematics(km, T[None], q)
         q = _wrap_into_limits(km, q)
         if not ok[0] or np.any(q[0] < km.lower) or np.any(q[0] > km.upper):
             raise DataError("The tool cannot reach this pose within the joint limits.",
@@ -459,60 +469,6 @@ class TouchOperator:
             readings.append(self.robot.reading())
             poses.append(M)
         return np.array(readings), np.array(poses), G
-
-    def teach_wobj(self, fixture, rotation=None, point_sigma: float | None = None,
-                   tcp2flange_fit=None, name: str = "wobj2base", up=(0.0, 0.0, 1.0)):
-        """Touch a :class:`VirtualFixture`'s three marks; the 3-point frame
-        (:func:`calibkit.frames.frame_from_3_points` of the points the controller computes).
-
-        Parameters
-        ----------
-        fixture : VirtualFixture
-        rotation : (3, 3) array_like, optional
-            TCP orientation for the touches (default: tool pointing down).
-        point_sigma : float, optional
-            σ per axis of a touched point for the covariance (default: jog ⊕ robot accuracy).
-        tcp2flange_fit : (4, 4) array_like
-            The TCP the controller computes the touched points with (required).
-
-        Returns
-        -------
-        FrameEstimate
-        """
-        from calibkit.frames import frame_from_3_points
-
-        if tcp2flange_fit is None:
-            raise CalibkitError("teach_wobj needs the fitted TCP (tcp2flange_fit=).",
-                                where="TouchOperator.teach_wobj")
-        R = TOOL_DOWN if rotation is None else np.asarray(rotation, float)
-        q = self.touch_points(fixture.marks_in_base(), R)
-        P = self.model.flange2base(q) @ np.asarray(tcp2flange_fit, float)
-        if point_sigma is None:
-            acc = (self.model.accuracy_mm or 0.0) * 1e-3 / np.sqrt(3)
-            point_sigma = float(np.hypot(self.jog_sigma, acc))
-        return frame_from_3_points(P[0, :3, 3], P[1, :3, 3], P[2, :3, 3], name,
-                                   point_sigma=point_sigma, up=up)
-
-    def portability(self, fixture, moved, tcp2flange_fit, rotation=None) -> dict:
-        """:func:`calibkit.frames.portability_check` with this operator: teach the work object on
-        ``fixture``, touch its features as the program, move to ``moved``, re-teach, land.
-
-        Parameters
-        ----------
-        fixture, moved : VirtualFixture
-        tcp2flange_fit : (4, 4) array_like
-            The TCP the controller uses.
-        rotation : (3, 3) array_like, optional
-            TCP orientation for every touch and landing (default: tool pointing down).
-        """
-        from calibkit.frames import portability_check
-
-        X = np.asarray(tcp2flange_fit, float)
-        R = TOOL_DOWN if rotation is None else np.asarray(rotation, float)
-        return portability_check(
-            lambda f: self.teach_wobj(f, R, tcp2flange_fit=X),
-            lambda P: self.controller_points(self.touch_points(P, R), X),
-            lambda P: self.land(P, R, X), fixture, moved)
 
     def controller_points(self, q, tcp2flange_fit) -> np.ndarray:
         """TCP positions (K, 3) the controller computes from readings q (K, n), m."""

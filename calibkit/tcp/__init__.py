@@ -20,6 +20,9 @@ names (``from calibkit.tcp import X`` as before):
   (a controller's export).
 - ``result`` — :func:`tcp_frame` (the TCP as a frame estimate), :func:`result_record` (what
   05_tcp_frames writes).
+- ``inputs`` — the files the step reads (``raw/05_tcp_frames/<kind>/``), registered on import;
+  ``step`` — the touch plan, the rotate-about-TCP programmes, :func:`calibkit.tcp.step.run` (the
+  step on its files).
 
 Units: m and rad inside; results carry ``_mm`` / ``_deg`` where they are for reading.
 """
@@ -32,10 +35,12 @@ from calibkit.tcp.position import (TcpResult, TcpWarning, relative_angles_deg, t
 from calibkit.tcp.result import result_record, tcp_frame
 from calibkit.tcp.rotate import rotate_about_tcp_poses, tip_sweep
 from calibkit.tcp.touches import read_joint_readings, touch_orientations
+from calibkit.tcp import inputs as _inputs  # noqa: F401,E402 - registers the step's input kinds
+from calibkit.tcp import step  # noqa: E402
 
 __all__ = [
     "TcpResult", "OrientationResult", "ControllerModel", "TcpWarning",
     "tcp_from_touches", "tcp_from_joints", "tcp_orientation", "tcp_from_6dof", "tcp_from_cad",
     "touch_check", "rotate_about_tcp_poses", "tip_sweep", "touch_orientations",
-    "relative_angles_deg", "model_for_cell", "tcp_frame", "result_record", "read_joint_readings",
+    "relative_angles_deg", "model_for_cell", "tcp_frame", "result_record", "read_joint_readings", "step",
 ]
