@@ -138,7 +138,11 @@ def tcp_frames_section(cell, result) -> str:
     port = d.get("portability")
     if port:
         out.append("=== Portability: the fixture moved, only the work object re-taught\n")
-        prow = [["on the original fixture", fmt(port.get("before_max_mm"), "mm")],
+        first = (["on the original fixture", fmt(port.get("before_max_mm"), "mm")]
+                 if port.get("before_max_mm") is not None else
+                 ["how far the features moved (touched again)",
+                  fmt(max(port.get("moved_mm") or [float("nan")]), "mm")])
+        prow = [first,
                 [f"fixture moved {fmt(port.get('shift_mm'), 'mm', 1)} and "
                  f"{fmt(port.get('angle_deg'), '°', 2)}, old work object",
                  fmt(port.get("not_reteached_max_mm"), "mm")],
@@ -234,3 +238,53 @@ def sweep_figure(sweep: dict, sweep_wrong: dict | None = None, title: str = "Rot
     fig.suptitle(f"{title}: tip positions about their mean", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def rotate_check_view(run: dict, step_dir=None):
+    """The rotate-about-TCP result of :func:`calibkit.tcp.step.run`: the sweep figure (saved as
+    ``sweep.png`` in ``step_dir``) and a one-line summary; without a measurement, what to do."""
+    sweep, wrong, fit = run.get("sweep"), run.get("sweep_wrong"), run["fit"]
+    plan = run.get("plan")
+    angle = plan.sweep_angle_deg if plan is not None else 20.0
+    if sweep is None:
+        return None, ("rotate-about-TCP not measured yet: run "
+                      f"{run['rotate_plans']['fitted']} with a tracker SMR at the tip, then "
+                      "import the measurement (--kind rotate_check --role fitted)")
+    fig = sweep_figure(sweep, wrong)
+    if step_dir is not None:
+        fig.savefig(f"{step_dir}/sweep.png")
+    text = f"sweep {sweep['sweep_mm']:.3f} mm with the identified TCP"
+    if wrong is not None:
+        text += (f", {wrong['sweep_mm']:.3f} mm with a TCP {wrong['tcp_offset_mm']:.2f} mm off")
+    text += f" (expected from the TCP's own uncertainty: {fit.tip_effect_mm(angle):.3f} mm)"
+    return fig, text
+
+
+def portability_table(run: dict):
+    """Per program point: how far the feature moved, the miss with the old and with the re-taught
+    work object, mm (None without the touches after the move)."""
+    import pandas as pd
+
+    port = run.get("portability")
+    if port is None:
+        return None
+    keys = [k for k in ("before_mm", "moved_mm", "not_reteached_mm", "reteached_mm") if k in port]
+    return pd.DataFrame({k: port[k] for k in keys}).round(3)
+
+
+def orientation_and_cad(run: dict):
+    """The taught TCP orientation (XYZ+X+Z) and the drawing's TCP checked against the touches, as
+    one table (pandas Series)."""
+    import pandas as pd
+
+    o, cad = run.get("orientation"), run["cad_check"]
+    rows = {}
+    if o is not None:
+        rows.update({"orientation rpy_deg": o.rpy_deg.round(4), "orientation 1 sigma_deg":
+                     round(o.std_deg, 4), "X-Z non-orthogonality_deg":
+                     round(o.info["non_orthogonality_deg"], 4)})
+    else:
+        rows["orientation"] = "not taught (no orientation jogs)"
+    rows["drawing TCP_mm"] = run["cad_xyz_mm"]
+    rows.update({f"drawing {k}": v for k, v in cad.items() if k != "tips_mm"})
+    return pd.Series(rows, dtype=object)

@@ -1,7 +1,7 @@
 """The robot model the TCP and frames are taught with: nominal or calibrated, with compliance.
 
-:class:`ControllerModel` is the controller's side of the virtual cell: the virtual operator
-(:class:`calibkit.sim.touch.TouchOperator`) jogs the *true* robot (pinocchio truth, its own
+:class:`ControllerModel` is the controller's side: on the virtual cell the virtual operator
+(:mod:`calibkit.workflow.virtual.tcp_frames`) jogs the *true* robot (pinocchio truth, its own
 inverse kinematics) until the *true* tip touches the point within a jog accuracy and records
 the controller's joint readings; the fits then use this model, so the TCP error honestly
 includes the kinematic error. :func:`model_for_cell` takes 04_identify's calibration when it
