@@ -255,11 +255,13 @@ def test_base_frame_from_the_tracker_within_the_tracker_and_robot_accuracy(cell_
 def test_portability_reteaching_the_work_object_brings_every_point_back(cell_and_operator):
     """The fixture moves 10 mm and 1°: the old program misses by ~10 mm, re-teaching only the
     work object (3 touches) brings every taught point back within a few tenths of a mm."""
+    from calibkit.workflow.virtual.tcp_frames import teach_wobj
+
     vc, op, fit = cell_and_operator
     R = T.touch_orientations(1)[0]
     fx = VirtualFixture(se3.trans([-0.85, -0.35, 0.12]) @ se3.rot_z(np.radians(15)))
     X = fit.tcp2flange
-    out = F.portability_check(lambda f: op.teach_wobj(f, tcp2flange_fit=X),
+    out = F.portability_check(lambda f: teach_wobj(op, f, X),
                               lambda P: op.controller_points(op.touch_points(P, R), X),
                               lambda P: op.land(P, R, X), fx, fx.moved((0.01, 0, 0), 1.0))
     assert out["not_reteached_max_mm"] > 5.0
