@@ -19,7 +19,11 @@ Conventions, as assumed here and recorded in ``ms.meta``:
 - ``point_std`` is the isotropic equivalent of the per-axis σ: ‖(σx, σy, σz)‖ / √3, m (the
   RMS of the three; equal to σ for an isotropic error). ``rotation_std`` likewise from
   ``measurement_std_rx/ry/rz``, rad.
-- ``Timestamp`` was mangled by a spreadsheet (``2,02011E+13``): ignored; row order is kept.
+- ``Timestamp``: parsed when intact (full-digit ``20201104153012``, ISO 8601 or seconds:
+  ``ms.meta["t_s"]``, s since the first row, indexed by ``pose_ids``; ``meta["t_start"]``).
+  In the public series B/C/D a spreadsheet rounded them into ``2,02011E+13`` (no day, no
+  time): only such stamps are declared unusable (``meta["t_s"]`` None; row order is the time
+  order). See :func:`calibkit.io.timestamps.parse_times`.
 - ``Goal x/y/z/roll/pitch/yaw`` (commanded pose, m and URDF rpy in rad) are kept in the raw
   table only. On series B/C/D they equal ``Rz(π) · FK_DH(q) · Rz(90°) · Tz(0.109 m)`` of UR's
   nominal DH to < 0.5 mm and 0.05°: the commanded pose of the probe (TCP), in the controller's base
@@ -38,6 +42,7 @@ from calibkit.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.generic import (load_table, new_meta, report_non_finite, rotation_from_euler,
                                  rotation_from_quaternion)
+from calibkit.io.timestamps import Times, parse_times
 from calibkit.measurements import MeasurementSet
 
 UR_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
@@ -71,14 +76,10 @@ def _isotropic(table, cols, factor) -> np.ndarray:
     return np.linalg.norm(s, axis=1) / np.sqrt(3.0) * factor
 
 
-def _timestamp_note(table) -> str:
+def _timestamps(table) -> Times:
     if "Timestamp" not in table.df.columns:
-        return "no Timestamp column"
-    ts = pd.to_numeric(table.df["Timestamp"], errors="coerce").to_numpy(dtype=float)
-    n_unique = len(np.unique(ts[np.isfinite(ts)]))
-    return (f"Timestamp ignored: mangled by a spreadsheet into a rounded number "
-            f"({n_unique} distinct value(s) for {len(ts)} rows, e.g. {ts[0]:.6g}); pose order "
-            "is the row order")
+        return Times(None, None, "unusable", "no Timestamp column; pose order is the row order")
+    return parse_times(table.df["Timestamp"].tolist(), f"{table.path.name}, column Timestamp")
 
 
 def read_ipa(path, encoding: str = "utf-8") -> tuple[pd.DataFrame, MeasurementSet]:
@@ -152,6 +153,13 @@ def read_ipa(path, encoding: str = "utf-8") -> tuple[pd.DataFrame, MeasurementSe
         if t.size and (t.min() < -30 or t.max() > 80):
             meta["warnings"].append(f"measurement_temperature spans {t.min():.4g}–{t.max():.4g}, "
                                     "implausible for °C")
+    times = _timestamps(table)
+    meta["t_s"] = None if times.t_s is None else times.t_s.tolist()
+    meta["t_start"] = None if times.start is None else times.start.isoformat()
+    if times.usable:
+        back = np.flatnonzero(np.diff(times.t_s) < 0)
+        if back.size:
+            meta["warnings"].append(f"Timestamp goes backwards at {table.row_text(back[0] + 1)}")
     meta["units"] = {"joints": "rad", "measurement_x/y/z": "mm → m",
                      "measurement_std_x/y/z": "mm → m", "measurement_rx/ry/rz": "deg → rad",
                      "measurement_temperature": "°C", "Goal x/y/z": "m (raw only)",
@@ -161,7 +169,7 @@ def read_ipa(path, encoding: str = "utf-8") -> tuple[pd.DataFrame, MeasurementSe
         "instrument": "Leica laser tracker frame (not the robot base: tracker2base is an "
                       "unknown of the fit)",
         "target": "T-Mac 6-DoF probe: K = 1 point (its origin) and its orientation",
-        "timestamp": _timestamp_note(table),
+        "timestamp": times.note,
         "goal": "Goal x/y/z/roll/pitch/yaw (commanded probe pose, controller base frame) kept "
                 "in the raw table only; not used",
     })
@@ -169,7 +177,9 @@ def read_ipa(path, encoding: str = "utf-8") -> tuple[pd.DataFrame, MeasurementSe
                + ["measurement_temperature"])
     for c in df.columns:
         if c not in used:
-            meta["ignored_columns"][c] = ("mangled by a spreadsheet" if c == "Timestamp" else
+            if c == "Timestamp" and times.usable:
+                continue
+            meta["ignored_columns"][c] = (times.note if c == "Timestamp" else
                                           "commanded pose, raw only" if c in GOAL_COLS else
                                           "unknown column")
     report_non_finite({c: table.column(c) for c in UR_JOINTS + POINT_COLS + ROT_COLS},

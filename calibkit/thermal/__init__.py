@@ -8,8 +8,11 @@ before):
 
 - ``table`` — the drift table (``t``, ``pose``, ``tracker_x/y/z``, ``temperature_c``):
   :func:`check_drift_table`, :func:`temperature_celsius`, :data:`MIN_SAMPLES`.
-- ``series`` — :func:`drift_series`: reference poses measured on the virtual cell during a
-  warm-up program.
+- ``inputs`` — the input kinds of ``raw/02_warmup/`` (drift table, joint log + tracker stream,
+  measurement log), registered on import.
+- ``sources`` — a drift series from each kind of input (:func:`drift_table_from_streams`,
+  :func:`drift_table_from_log`, :func:`analyse_log`) and :func:`analyse_inputs`, the step's
+  analysis of its stored files; :func:`early_look`, :func:`warm_tolerances`.
 - ``fits`` — :func:`fit_first_order` (:class:`FirstOrderFit`), :func:`fit_first_order_shared`
   (:class:`SharedFirstOrderFit`, one τ for every axis and pose), :func:`fit_linear_temperature`
   (:class:`LinearTemperatureFit`); model choice by Akaike's criterion.
@@ -30,7 +33,10 @@ from calibkit.thermal.fits import (FirstOrderFit, LinearTemperatureFit, SharedFi
                                    fit_linear_temperature)
 from calibkit.thermal.logs import LogDrift, drift_from_log
 from calibkit.thermal.result import warmup_result
-from calibkit.thermal.series import drift_series
+from calibkit.thermal import inputs as _inputs  # noqa: F401  (registers the input kinds)
+from calibkit.thermal.sources import (analyse_inputs, analyse_log, drift_table_from_log,
+                                      drift_table_from_streams, early_look, repeated_poses,
+                                      warm_tolerances)
 from calibkit.thermal.table import MIN_SAMPLES, check_drift_table, temperature_celsius
 
 # public in the flat module but never in __all__: kept for attribute access, not star-exported
@@ -38,6 +44,8 @@ from calibkit.thermal.logs import MAX_PLAUSIBLE_EXPANSION as MAX_PLAUSIBLE_EXPAN
 from calibkit.thermal.table import AXES as AXES
 
 __all__ = ["FirstOrderFit", "SharedFirstOrderFit", "LinearTemperatureFit", "WarmupAnalysis",
-           "LogDrift", "MIN_SAMPLES", "check_drift_table", "drift_series", "fit_first_order",
+           "LogDrift", "MIN_SAMPLES", "check_drift_table", "fit_first_order",
            "fit_first_order_shared", "fit_linear_temperature", "analyse_drift",
-           "warmup_result", "plot_drift", "drift_from_log", "temperature_celsius"]
+           "warmup_result", "plot_drift", "drift_from_log", "temperature_celsius",
+           "analyse_inputs", "analyse_log", "drift_table_from_log", "drift_table_from_streams",
+           "early_look", "repeated_poses", "warm_tolerances"]

@@ -84,17 +84,49 @@ class WarmupAnalysis:
     observed_rate_mm_per_min: float = float("nan")
     observed_rate_std_mm_per_min: float = float("nan")
     warnings: list = field(default_factory=list)
+    #: How the drift series was obtained and what that assumed (:mod:`calibkit.thermal.sources`).
+    method: str = "reference poses"
+    assumptions: list = field(default_factory=list)
+    #: Raw names of the files analysed.
+    inputs: list = field(default_factory=list)
+    #: ``"min"``; ``"row"`` when a log had no usable time stamps (row order as time: τ and the
+    #: time to warm are then in rows, the rate criterion is not checked).
+    time_unit: str = "min"
 
     @property
     def tau_min(self) -> float:
+        if self.time_unit != "min":
+            return float("nan")
         return self.shared.tau_s / 60.0 if self.shared is not None else float("nan")
 
     @property
     def tau_std_min(self) -> float:
+        if self.time_unit != "min":
+            return float("nan")
         return self.shared.tau_std_s / 60.0 if self.shared is not None else float("nan")
+
+    def text(self) -> str:
+        """The verdict, the recommendation, the notes and the assumptions, for printing."""
+        lines = [f"{'WARM' if self.warm else 'NOT WARM'} ({self.method}): {self.recommendation}"]
+        lines += [f"note: {w}" for w in self.warnings]
+        lines += [f"assumed: {a}" for a in self.assumptions]
+        return "\n".join(lines)
 
     def summary(self) -> dict:
         """Headline numbers (units in the keys)."""
+        if self.time_unit != "min":
+            rows = {"time_to_warm_min": float("nan"), "drift_rate_per_min_mm": float("nan"),
+                    "observed_rate_per_min_mm": float("nan"), "series_length_min": float("nan"),
+                    "temperature_time_constant_min": None,
+                    "time_constant_rows": (self.shared.tau_s if self.shared is not None
+                                           else float("nan")),
+                    "time_to_warm_rows": self.time_to_warm_min * 60.0,
+                    "series_length_rows": self.t_end_s - self.t_start_s}
+        else:
+            rows = {}
+        return {**self._summary(), **rows, "method": self.method, "time_unit": self.time_unit}
+
+    def _summary(self) -> dict:
         return {"warm": self.warm, "time_to_warm_min": self.time_to_warm_min,
                 "remaining_drift_mm": self.remaining_mm,
                 "time_constant_min": self.tau_min, "time_constant_std_min": self.tau_std_min,

@@ -63,8 +63,25 @@ class LogDrift:
 MAX_PLAUSIBLE_EXPANSION = 1e-4
 
 
+def log_times(ms, times=None):
+    """Times (s) of the poses of a log: ``times``, else the reader's ``meta["t_s"]`` (indexed
+    by ``pose_ids``), else None (no usable time stamps)."""
+    if times is not None:
+        t = np.asarray(times, float)
+        if t.shape != (ms.n_poses,):
+            raise DataError(f"{t.size} times for {ms.n_poses} poses.", where=ms.source,
+                            fix="give one time (s) per pose.")
+        return t
+    ts = (ms.meta or {}).get("t_s")
+    if ts is None:
+        return None
+    t = np.asarray(ts, float)[np.asarray(ms.pose_ids, int)]
+    return t if np.isfinite(t).all() else None
+
+
 def drift_from_log(ms, model, min_span_C: float = 0.5,
-                   seconds_per_row: float | None = None, level: str = "frames") -> LogDrift:
+                   seconds_per_row: float | None = None, level: str = "frames",
+                   times=None) -> LogDrift:
     """Drift in a long measurement log without a repeated pose (real data).
 
     After a frames-only registration (:func:`calibkit.cleaning.register_frames`), each
@@ -87,6 +104,10 @@ def drift_from_log(ms, model, min_span_C: float = 0.5,
         ``"frames"`` (default): frames-only registration, the geometry stays nominal; or an
         identification level of :func:`calibkit.identify.identify` (``"full"``...) that
         absorbs the geometric errors first, so that the residuals are closer to noise + drift.
+    times : (N,) array, optional
+        Time of each pose, s. Default: the reader's time stamps (``ms.meta["t_s"]``, e.g.
+        :func:`calibkit.io.ipa.read_ipa` with intact stamps); the trend is then fitted against
+        the real times (uneven spacing and gaps included), otherwise against the row order.
 
     Returns
     -------
@@ -99,9 +120,11 @@ def drift_from_log(ms, model, min_span_C: float = 0.5,
                         fix="read a log with temperatures, or use analyse_drift on a "
                             "repeated reference pose.")
     T = temperature_celsius(ms.temperature, "C", f"{ms.source}, temperature")
+    tt = log_times(ms, times)
     ok = np.isfinite(T) & np.isfinite(ms.q).all(axis=1) & np.isfinite(ms.points).all(axis=(1, 2))
     ms = ms.subset(np.flatnonzero(ok))
     T = T[ok]
+    tt = None if tt is None else tt[ok]
     if level == "frames":
         reg = register_frames(ms, model)
         r = reg["residuals"][:, 0, :]  # (N, 3) m, base frame
@@ -131,12 +154,13 @@ def drift_from_log(ms, model, min_span_C: float = 0.5,
         k, k_std = float("nan"), float("inf")
     corr = np.array([np.corrcoef(dT, r[:, a])[0, 1] if np.ptp(T) > 0 else np.nan
                      for a in range(3)])
-    rows = np.arange(len(r), dtype=float)
+    rows = np.arange(len(r), dtype=float) if tt is None else tt - tt[0]
     rn = np.linalg.norm(r, axis=1)
     trend = None
     try:
         trend = fit_first_order_shared([rows] * 3, [r[:, a] for a in range(3)])
-        if not (np.isfinite(trend.tau_s) and 1.0 <= trend.tau_s <= 100 * len(rows)):
+        step = 1.0 if tt is None else float(np.median(np.diff(rows))) if len(rows) > 1 else 1.0
+        if not (np.isfinite(trend.tau_s) and step <= trend.tau_s <= 100 * max(np.ptp(rows), 1)):
             trend = None
     except (DataError, ValueError, np.linalg.LinAlgError):
         trend = None
@@ -167,17 +191,21 @@ def drift_from_log(ms, model, min_span_C: float = 0.5,
         A_sd = float(math.sqrt(max(np.sum(np.diag(trend.cov)[idx]), 0.0))) * 1e3
         unit = "rows"
         tau, tau_sd = trend.tau_s, trend.tau_std_s
-        if seconds_per_row:
+        if tt is not None:
+            unit, tau, tau_sd = "min", tau / 60, tau_sd / 60
+        elif seconds_per_row:
             unit, tau, tau_sd = "min", tau * seconds_per_row / 60, tau_sd * seconds_per_row / 60
         msg += (f"; along the log the residuals drift by {A:.3f} ± {A_sd:.3f} mm with τ "
                 f"{tau:.0f} ± {tau_sd:.0f} {unit}"
-                + ("" if seconds_per_row else " (no usable timestamps: no time constant in "
+                + (" (real time stamps)" if tt is not None else
+                   "" if seconds_per_row else " (no usable timestamps: no time constant in "
                    "minutes)")
                 + (" — the poses are not in random order, so part of it may be geometry"
                    if abs(np.corrcoef(rows, rn)[0, 1]) > 0.5 else ""))
     else:
         msg += "; no first-order trend along the log"
-    table = pd.DataFrame({"row": np.asarray(ms.pose_ids), "temperature_c": T,
+    table = pd.DataFrame({"row": np.asarray(ms.pose_ids), "t_s": rows if tt is not None
+                          else np.full(len(rows), np.nan), "temperature_c": T,
                           "rx": r[:, 0] * 1e3, "ry": r[:, 1] * 1e3, "rz": r[:, 2] * 1e3,
                           "r_mm": rn * 1e3})
     return LogDrift(rms, k, k_std, span, trend, corr, found, msg, table)

@@ -16,66 +16,13 @@ import numpy as np
 import pandas as pd
 
 from calibkit.errors import DataError
+from calibkit.io.drift import temperature_celsius
 from calibkit.io.readers import tracker_positions
 
 #: Fewest samples of a drift series (3 parameters per first-order fit, and residuals).
 MIN_SAMPLES = 6
 AXES = ("x", "y", "z")
-
-
-def temperature_celsius(values, unit: str = "C", where: str = "temperature") -> np.ndarray:
-    """Temperatures in °C, converting a declared unit and refusing implausible values.
-
-    Parameters
-    ----------
-    values : array_like
-        Temperatures in ``unit``.
-    unit : {"C", "F", "K"}
-        Declared unit.
-    where : str
-        For messages.
-
-    Returns
-    -------
-    array
-        °C.
-
-    Raises
-    ------
-    DataError
-        Unknown unit, or values declared °C that look like kelvin (> 200) or Fahrenheit
-        (a robot arm above 50 °C: 122 °F), naming the first such row.
-    """
-    T = np.asarray(values, float)
-    u = str(unit).strip().upper().lstrip("°")
-    if u == "C":
-        Tc = T
-    elif u == "F":
-        Tc = (T - 32.0) * 5.0 / 9.0
-    elif u == "K":
-        Tc = T - 273.15
-    else:
-        raise DataError(f"Unknown temperature unit {unit!r}.", where=where,
-                        fix="declare 'C', 'F' or 'K'.")
-    finite = np.isfinite(Tc)
-    if finite.any():
-        if u == "C":
-            hot = np.flatnonzero(finite & (Tc > 200.0))
-            if hot.size:
-                raise DataError(f"Temperature {T[hot[0]]:.6g} °C looks like kelvin.",
-                                where=f"{where}, row {hot[0]}",
-                                fix="declare temperature_unit='K' (converted to °C).")
-            warm = np.flatnonzero(finite & (Tc > 50.0))
-            if warm.size:
-                raise DataError(f"Temperature {T[warm[0]]:.6g} °C is implausible for a robot "
-                                "cell (Fahrenheit?).", where=f"{where}, row {warm[0]}",
-                                fix="declare temperature_unit='F' (converted to °C).")
-        cold = np.flatnonzero(finite & ((Tc < -30.0) | (Tc > 80.0)))
-        if cold.size:
-            raise DataError(f"Temperature {T[cold[0]]:.6g} {unit} is outside −30…80 °C once "
-                            "converted.", where=f"{where}, row {cold[0]}",
-                            fix="check the temperature column and its unit.")
-    return Tc
+__all__ = ["MIN_SAMPLES", "AXES", "temperature_celsius", "check_drift_table"]
 
 
 def check_drift_table(df: pd.DataFrame, temperature_unit: str = "C",

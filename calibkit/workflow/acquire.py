@@ -66,7 +66,8 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
         Kind / role of every file in ``files`` (when not a dict).
     measure : bool, optional
         Virtual cell: run the virtual operator (:mod:`calibkit.workflow.virtual`). Default:
-        when the step's required inputs are missing and no files were given.
+        when the step's required inputs are missing (or, for a step whose kinds are each
+        optional, it has no input at all) and no files were given.
     virtual_options
         Options of the virtual operator (its programme, sizes).
 
@@ -94,8 +95,8 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
             name, _ = _inputs.import_file(cell, step, p, kind_name=k, role=role)
             new.append(name)
     if measure is None:
-        measure = files is None and cell.virtual_seed is not None and bool(
-            _inputs.missing(cell, step))
+        measure = files is None and cell.virtual_seed is not None and (bool(
+            _inputs.missing(cell, step)) or not _inputs.inputs(cell, step))
     if measure:
         from calibkit.workflow.virtual import produce
 
