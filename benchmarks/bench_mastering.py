@@ -41,6 +41,7 @@ from calibkit import mastering as M
 from calibkit import thermal as TH
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.workflow.virtual import master as V
+from calibkit.workflow.virtual.warmup import drift_series
 
 UR = calibkit.load_model("ur10e")
 
@@ -177,8 +178,8 @@ def bench_tau(seeds):
         vc = VirtualCell(UR, seed=s)
         rng = np.random.default_rng(s)
         q = vc.random_reachable_poses(2, rng=rng)
-        df = TH.drift_series(vc, q, duration_s=150 * 60, interval_s=60,
-                             cycle=vc.random_reachable_poses(4, rng=rng))
+        df = drift_series(vc, q, duration_s=150 * 60, interval_s=60,
+                          cycle=vc.random_reachable_poses(4, rng=rng))
         a = TH.analyse_drift(df)
         tau = vc.config.thermal_tau / 60
         shared_err.append(abs(a.tau_min - tau) / tau)

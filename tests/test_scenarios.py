@@ -99,7 +99,9 @@ def test_motor_swap_j3_fails_the_reference_mark_check_on_joint_3_only(ur10e):
 def _warm_verdict(vc, ref_rng=3):
     q_refs = vc.random_reachable_poses(3, rng=np.random.default_rng(ref_rng))
     vc.warm_up(2 * 3600.0)  # the engineer starts the warm-up program (or believes so)
-    df = thermal.drift_series(vc, q_refs, duration_s=1800.0, interval_s=60.0)
+    from calibkit.workflow.virtual.warmup import drift_series
+
+    df = drift_series(vc, q_refs, duration_s=1800.0, interval_s=60.0)
     return thermal.analyse_drift(df, drift_tol_mm=0.025, rate_tol_mm_per_min=0.002)
 
 

@@ -13,6 +13,7 @@ import calibkit
 from calibkit import thermal as TH
 from calibkit.errors import CalibkitError, DataError
 from calibkit.sim import SimConfig, VirtualCell
+from calibkit.workflow.virtual.warmup import drift_series
 
 UR = calibkit.load_model("ur10e")
 
@@ -69,7 +70,7 @@ def warm_series():
     rng = np.random.default_rng(3)
     q = vc.random_reachable_poses(2, rng=rng)
     cycle = vc.random_reachable_poses(4, rng=rng)
-    df = TH.drift_series(vc, q, duration_s=150 * 60, interval_s=120, cycle=cycle)
+    df = drift_series(vc, q, duration_s=150 * 60, interval_s=120, cycle=cycle)
     return vc, q, df
 
 
@@ -116,7 +117,7 @@ def test_an_already_warm_robot_is_warm(warm_series):
     vc = VirtualCell(UR, seed=9)
     vc.warm_up(4 * 3600)
     q = vc.random_reachable_poses(1, rng=np.random.default_rng(4))
-    a = TH.analyse_drift(TH.drift_series(vc, q, duration_s=30 * 60, interval_s=60))
+    a = TH.analyse_drift(drift_series(vc, q, duration_s=30 * 60, interval_s=60))
     assert a.warm
     assert a.remaining_mm < 0.01
     summary, data, arrays = TH.warmup_result(a)

@@ -104,5 +104,7 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
     _inputs.require(cell, step)
     names = {k.name: _inputs.inputs(cell, step, k.name) for k in _inputs.kinds(step)}
     if not any(names.values()) and _inputs.kinds(step):
-        raise CellError(f"{step}: no input files.", where=str(cell.path))
+        raise CellError(f"{step}: no input files.", where=str(cell.path),
+                        fix="export them from the controller / instrument and run "
+                            + _inputs.import_hint(cell, step) + ".")
     return StepFiles(cell, step, names, new)
