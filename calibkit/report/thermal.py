@@ -12,8 +12,11 @@ _MODEL_NAMES = {"first_order": "first order in time", "linear_temperature":
 def warmup_section(cell, result) -> str:
     """Typst markup of the warm-up result (numbers exactly as stored in result.json)."""
     s, d = result.summary, result.data
+    method = d.get("method") or "reference poses"
     out = ["The tracker measured the reference pose(s) while the robot ran its warm-up "
-           "program; the displacement from the first sample is fitted per axis.\n"]
+           "program; the displacement from the first sample is fitted per axis."
+           + ("" if method == "reference poses" else f" Series from: {escape(method)}.")
+           + "\n"]
     out.append(table(["Quantity", "Value"], [
         ["Series length", fmt(s.get("series_length_min"), "min")],
         ["Total drift over the series", fmt(s.get("total_drift_mm"), "mm")],
@@ -48,4 +51,6 @@ def warmup_section(cell, result) -> str:
         out.append(Markup(f"{escape(d['recommendation'])}\n"))
     for w in d.get("warnings") or []:
         out.append(Markup(f"- {escape(w)}\n"))
+    for a in d.get("assumptions") or []:
+        out.append(Markup(f"- assumed: {escape(a)}\n"))
     return Markup("\n".join(out))

@@ -25,7 +25,8 @@ def warmup_result(a: WarmupAnalysis) -> tuple[dict, dict, dict]:
     data = {"per_axis": rec(a.per_axis), "models": rec(a.models),
             "remaining_std_mm": a.remaining_std_mm, "time_to_warm_std_min": a.time_to_warm_std_min,
             "recommendation": a.recommendation, "warnings": list(a.warnings),
-            "noise_um": a.noise_um,
+            "noise_um": a.noise_um, "method": a.method, "assumptions": list(a.assumptions),
+            "inputs": list(a.inputs), "time_unit": a.time_unit,
             "shared_fit": None if a.shared is None else {
                 "tau_s": a.shared.tau_s, "tau_std_s": a.shared.tau_std_s, "t0_s": a.shared.t0,
                 "offsets_m": a.shared.offsets.tolist(),
