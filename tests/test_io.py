@@ -61,8 +61,9 @@ def test_ipa_meta_states_conventions(public_datasets):
     assert "Rx(rx)·Ry(ry)·Rz(rz)" in conv["rotations"]
     assert "target2instrument" in conv["rotations"]
     assert "√3" in conv["point_std"]
-    assert conv["timestamp"].startswith("Timestamp ignored")
-    assert ms.meta["ignored_columns"]["Timestamp"] == "mangled by a spreadsheet"
+    assert "column Timestamp unusable" in conv["timestamp"] and "row order" in conv["timestamp"]
+    assert ms.meta["ignored_columns"]["Timestamp"] == conv["timestamp"]
+    assert ms.meta["t_s"] is None
     assert ms.meta["units"]["measurement_x/y/z"] == "mm → m"
 
 

@@ -27,7 +27,7 @@ def regenerated(tmp_path_factory):
 
 
 def test_regeneration_is_bit_identical(regenerated):
-    committed = sorted(p.name for p in SAMPLE.iterdir())
+    committed = sorted(p.name for p in SAMPLE.iterdir() if p.is_file())  # steps: sub-folders
     assert committed == sorted([*SAMPLE_FILES.values(), "README.md"])
     for name in committed:
         assert sha(regenerated / name) == sha(SAMPLE / name), name
