@@ -98,6 +98,7 @@ def test_read_ipa_keeps_intact_full_digit_stamps(public_datasets, tmp_path):
     gap = np.diff(t).max() / 60
     assert any(f"longest gap {gap:.0f} min" in s for s in a.assumptions), a.assumptions
     assert a.summary()["series_length_min"] == pytest.approx(t[-1] / 60)
+    assert np.isfinite(a.remaining_mm) and a.remaining_mm < 1.0
 
 
 def _mdh(tmp_path):
@@ -116,7 +117,9 @@ def test_ipa_series_b_gets_a_verdict_in_row_order(public_datasets, tmp_path):
     assert any("frames-only registration" in s for s in a.assumptions)
     s = a.summary()
     assert np.isnan(s["time_to_warm_min"]) and s["series_length_rows"] == len(a.data) - 1
-    assert isinstance(a.warm, bool) and a.recommendation
+    # the residual settles in the first few hundred rows: warm at the end, nothing absurd
+    assert a.warm and a.remaining_mm < 0.01 and a.total_drift_mm < 2.0
+    assert any("temperature is not a model" in s for s in a.assumptions)
     assert "assumed:" in a.text()
     # the verdict is stored and reported like any other
     TH.warmup_result(a)

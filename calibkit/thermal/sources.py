@@ -135,10 +135,13 @@ def drift_table_from_log(ms, model, times=None, pose_tol: float = 2e-3):
     reg = register_frames(ms, model)
     r = reg["residuals"][:, 0, :]
     table = pd.DataFrame({"t": t, "pose": 0, "tracker_x": r[:, 0], "tracker_y": r[:, 1],
-                          "tracker_z": r[:, 2], "temperature_c": T})
+                          "tracker_z": r[:, 2], "temperature_c": np.nan})
     assumptions.append(f"no configuration repeats across the log: the series is the residual of "
                        f"a frames-only registration ({reg['rms_mm']:.3f} mm RMS; each pose's "
                        "geometric error is scatter, the drift is its trend in time)")
+    assumptions.append("the temperature is not a model of this series: the poses' geometric "
+                       "errors can follow it by chance along the log (thermal.drift_from_log "
+                       "tests a physical expansion against it instead)")
     return table, assumptions, unit, "frames-only registration residual"
 
 
@@ -157,6 +160,12 @@ def analyse_log(ms, model, drift_tol_mm: float = 0.025, rate_tol_mm_per_min: flo
     a.method, a.assumptions, a.time_unit = method, assumptions, unit
     if unit == "row":
         a.rate_tol_mm_per_min = float(rate_tol_mm_per_min)
+        u = 2 * a.remaining_std_mm if np.isfinite(a.remaining_std_mm) else 0.0
+        a.warm = bool(np.isfinite(a.remaining_mm) and a.remaining_mm + u <= drift_tol_mm)
+        a.warnings = [w for w in a.warnings if "poorly determined" not in w]
+        if a.shared is not None and a.shared.tau_std_s > 0.3 * a.shared.tau_s:
+            a.warnings.append(f"the time constant is poorly determined (τ = {a.shared.tau_s:.0f} "
+                              f"± {a.shared.tau_std_s:.0f} rows)")
         if a.warm:
             a.recommendation = ("Warm at the end of the log, on the drift still to come only "
                                 f"({a.remaining_mm:.4f} mm ≤ {drift_tol_mm} mm; the rate per "
