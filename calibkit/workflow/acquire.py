@@ -66,7 +66,8 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
         Kind / role of every file in ``files`` (when not a dict).
     measure : bool, optional
         Virtual cell: run the virtual operator (:mod:`calibkit.workflow.virtual`). Default:
-        when the step's required inputs are missing and no files were given.
+        when the step's required inputs are missing (or, for a step whose kinds are each
+        optional, it has no input at all) and no files were given.
     virtual_options
         Options of the virtual operator (its programme, sizes).
 
@@ -94,8 +95,8 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
             name, _ = _inputs.import_file(cell, step, p, kind_name=k, role=role)
             new.append(name)
     if measure is None:
-        measure = files is None and cell.virtual_seed is not None and bool(
-            _inputs.missing(cell, step))
+        measure = files is None and cell.virtual_seed is not None and (bool(
+            _inputs.missing(cell, step)) or not _inputs.inputs(cell, step))
     if measure:
         from calibkit.workflow.virtual import produce
 
@@ -103,5 +104,7 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
     _inputs.require(cell, step)
     names = {k.name: _inputs.inputs(cell, step, k.name) for k in _inputs.kinds(step)}
     if not any(names.values()) and _inputs.kinds(step):
-        raise CellError(f"{step}: no input files.", where=str(cell.path))
+        raise CellError(f"{step}: no input files.", where=str(cell.path),
+                        fix="export them from the controller / instrument and run "
+                            + _inputs.import_hint(cell, step) + ".")
     return StepFiles(cell, step, names, new)
