@@ -1,9 +1,11 @@
 """The Identify step over a cell folder: fit the levels, choose one honestly, export, record.
 
-The level is chosen on the *training* data only, by k-fold cross-validation (the simplest
-level within 5 % of the best cross-validated RMS: parsimony), and then reported on the
-hold-out set, which played no part in the choice — choosing by the hold-out RMS and reporting
-that same RMS would flatter the calibration.
+The level is chosen on the *training* data by k-fold cross-validation, with the estimate's own
+uncertainty: the simplest level whose cross-validated error is within one standard error of the
+best (:func:`calibkit.identify.choice.choose_level`). The hold-out set does not pick the level
+(choosing by the hold-out RMS and reporting that same RMS would flatter the calibration), but it
+vetoes: a level worse than the frames-only (nominal) model on the hold-out poses — or, without
+hold-out, in cross-validation — is never chosen, and the verdict says so.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import pandas as pd
 
 from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
+from calibkit.identify.choice import choose_level, describe_choice
 
 STEP = "04_identify"
 MODEL_URDF = "calibrated.urdf"
@@ -39,7 +42,9 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     Returns
     -------
     dict: ``results`` {level: IdentificationResult}, ``reports`` {level: report dict},
-    ``table`` (DataFrame, mm), ``chosen`` (str), ``cv`` {level: dict}, ``sets``.
+    ``table`` (DataFrame, mm), ``chosen`` (str), ``choice`` (the rule, margin and excluded
+    levels: :func:`~calibkit.identify.choice.choose_level`, plus ``forced``), ``cv``
+    {level: dict}, ``sets``.
     """
     model = cell.model()
     collect = cell.require("03_collect", for_step=STEP)
@@ -67,18 +72,27 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
                      "validation_max_mm": v.get("max_mm", np.nan),
                      "solve_ms": res.solve_seconds * 1e3})
     table = pd.DataFrame(rows).set_index("level")
-    chosen = level or _choose(table)
-    return {"results": results, "reports": reports, "table": table, "chosen": chosen, "cv": cv,
+    choice = choose_level(list(levels), cv, holdout=table["validation_rms_mm"].to_dict()
+                          if val is not None else None, train=table["train_rms_mm"].to_dict())
+    choice["forced"] = level
+    table["chosen"] = [lv == (level or choice["chosen"]) for lv in table.index]
+    table["not_chosen_because"] = [choice["excluded"].get(lv, "") for lv in table.index]
+    return {"results": results, "reports": reports, "table": table,
+            "chosen": level or choice["chosen"], "choice": choice, "cv": cv,
             "sets": sets, "payload_kg": payload_kg}
 
 
-def _choose(table: pd.DataFrame) -> str:
-    score = table["cv_rms_mm"] if table["cv_rms_mm"].notna().all() else table["train_rms_mm"]
-    best = score.min()
-    for lv in table.index:  # LEVELS order: simplest first
-        if score[lv] <= 1.05 * best:
-            return lv
-    return score.idxmin()
+def choice_text(run_out: dict) -> str:
+    """The level choice in words (rule, margin, excluded levels; a forced level flagged)."""
+    choice = run_out.get("choice")
+    if not choice:
+        return f"chosen level: {run_out['chosen']}"
+    lines = describe_choice(choice)
+    if choice.get("forced") and choice["forced"] != choice["chosen"]:
+        why = choice["excluded"].get(choice["forced"])
+        lines.insert(0, f"level {choice['forced']} forced by the user (the rule would choose "
+                        f"{choice['chosen']})" + (f"; it is {why}" if why else ""))
+    return "\n".join(lines)
 
 
 def write(cell, run_out: dict) -> Path:
@@ -103,6 +117,7 @@ def write(cell, run_out: dict) -> Path:
         "forecast_validation_rms_mm": forecast,
         "accuracy_goal_mm": goal,
         "meets_goal": bool(val.get("mean_mm", np.inf) <= goal),
+        "choice": choice_text(run_out),
     }
     data = {
         "train": res.train, "validation": val, "nominal_validation": nominal_val,
@@ -116,6 +131,8 @@ def write(cell, run_out: dict) -> Path:
         "target2tool": res.target2tool.tolist(), "instrument2base": res.instrument2base.tolist(),
         "target_rotation": None if res.target_rotation is None else res.target_rotation.tolist(),
         "files": {"urdf": MODEL_URDF, "mdh": MODEL_MDH},
+        "choice": {k: v for k, v in (run_out.get("choice") or {}).items()},
+        "validity_region": res.validity,
     }
     return cell.write_result(STEP, summary, data=data,
                              arrays={"residuals_m": res.residuals},

@@ -286,15 +286,24 @@ def fit_poses(cell, model=None):
 
 def identify_verdicts(cell, run: Mapping) -> dict[str, bool]:
     """The identification's own verdicts for the Accept gate (:func:`calibkit.identify_step.run`
-    output): the hold-out mean error within the cell's accuracy goal, and better than nominal."""
+    output): the hold-out mean error within the cell's accuracy goal, better than nominal, and
+    the chosen level not one the choice excludes as worse than frames-only (a forced level)."""
     rep = run["reports"][run["chosen"]]
     val = rep["sets"].get("validation", {})
     nom = rep["nominal_sets"].get("validation", {})
     goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
     mean = val.get("mean_mm", math.inf)
-    return {f"hold-out mean error ≤ accuracy goal ({goal} mm)": bool(mean <= goal),
-            "calibrated better than nominal on the hold-out poses":
-                bool(mean < nom.get("mean_mm", math.inf))}
+    out = {f"hold-out mean error ≤ accuracy goal ({goal} mm)": bool(mean <= goal),
+           "calibrated better than nominal on the hold-out poses":
+               bool(mean < nom.get("mean_mm", math.inf))}
+    choice = run.get("choice") or {}
+    why = choice.get("excluded", {}).get(run["chosen"])  # a forced level the rule excludes
+    if why:
+        out[f"level {run['chosen']} not worse than frames-only: it is {why}"] = False
+    elif choice.get("excluded"):
+        out["levels worse than frames-only not chosen: " + "; ".join(
+            f"{lv} {w}" for lv, w in choice["excluded"].items())] = True
+    return out
 
 
 # ------------------------------------------------------------------------------ checklist

@@ -410,3 +410,49 @@ def test_variance_components_at_the_solution(ur10e, rigid_cell):
     assert not any("σ0" in w for w in full.warnings)
     inst = identify(ur10e, tr, "full", weighting="instrument")
     assert full.evaluate(tr)["rms_mm"] == pytest.approx(inst.evaluate(tr)["rms_mm"], rel=1e-6)
+
+
+def test_level_choice_never_worse_than_nominal_and_one_standard_error():
+    """choose_level: a level worse than frames-only on hold-out is excluded with the reason in
+    words; among the rest the simplest within one (paired) SE of the best CV wins."""
+    from calibkit.identify.choice import choose_level, describe_choice
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(1, 2, 40)
+    cv = {"frames": {"rms_mm": 2.0, "pose_err_mm": base * 1.5},
+          "offsets": {"rms_mm": 1.5, "pose_err_mm": base * 1.01},
+          "full": {"rms_mm": 1.4, "pose_err_mm": base}}
+    # offsets within one SE of full → offsets; full worse on hold-out than frames → excluded
+    c = choose_level(["frames", "offsets", "full"], cv, holdout={"frames": 1.0, "offsets": 0.9,
+                                                                  "full": 1.2})
+    assert c["chosen"] == "offsets" and "full" in c["excluded"]
+    assert "worse than frames-only on the hold-out poses (1.200 vs 1.000 mm" in c["excluded"]["full"]
+    assert any("not chosen: full" in line for line in describe_choice(c))
+    # a clearly better level is chosen; its margin is stated
+    cv["offsets"]["pose_err_mm"] = base * 1.3
+    c = choose_level(["frames", "offsets", "full"], cv)
+    assert c["chosen"] == "full" and "more than one SE worse" in c["margin"]
+    # no hold-out: CV vetoes a level worse than frames-only
+    cv["full"]["rms_mm"] = 2.5
+    cv["full"]["pose_err_mm"] = base * 2
+    assert "full" in choose_level(["frames", "offsets", "full"], cv)["excluded"]
+
+
+def test_extrapolation_and_condition_warnings(ur10e, rigid_cell):
+    """Training poses that move only three joints: the evaluation over the workspace warns, per
+    joint, with the fraction of poses outside the training ranges (the validity region)."""
+    from calibkit.identify import identify_and_evaluate
+    from calibkit.identify.choice import condition_warning, extrapolation
+
+    cell, tr, va = rigid_cell
+    q = tr.q.copy()
+    q[:, 3:] = np.median(va.q[:, 3:], axis=0) + 0.01 * np.sin(np.arange(len(q)))[:, None]
+    narrow = cell.measurement_set(cell.measure_poses(q))
+    res, rep = identify_and_evaluate(ur10e, narrow, {"workspace": va}, level="offsets")
+    assert set(res.validity) == set(ur10e.joint_names)
+    frac = extrapolation(res.validity, va.q, ur10e.joint_names)
+    assert min(frac[j] for j in ur10e.joint_names[3:]) > 0.5
+    assert any("'workspace' lies outside the joint ranges" in w for w in rep["warnings"])
+    assert "validity_region" in rep
+    assert condition_warning(35624.0).startswith("condition number 35,624")
+    assert condition_warning(50.0) is None

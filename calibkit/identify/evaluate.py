@@ -7,6 +7,7 @@ import numpy as np
 
 from calibkit.errors import DataError
 from calibkit.identify.api import identify
+from calibkit.identify.choice import condition_warning, extrapolation_warning
 from calibkit.identify.result import IdentificationResult
 from calibkit.kinematics import KinematicModel
 from calibkit.measurements import MeasurementSet
@@ -57,6 +58,15 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
             f"validation RMS is {max(gap):.1f}x the training RMS: the model over-fits the "
             "training poses (too many parameters for the data) or the validation conditions "
             "differ (instrument moved: try --reregister-eval, temperature, payload)")
+    out["validity_region"] = res.validity
+    for ename, ms in (evals or {}).items():
+        w = extrapolation_warning(ename, res.validity, ms.q, model.joint_names)
+        if w:
+            out["warnings"].append(w)
+    if res.level != "frames":
+        w = condition_warning(res.condition_number)
+        if w:
+            out["warnings"].append(w)
     return res, out
 
 
@@ -68,13 +78,15 @@ def cross_validate(model: KinematicModel, ms: MeasurementSet, level: str, k: int
     Returns
     -------
     dict: ``rms_mm`` (RMS over all held-out folds of the point-1 error), ``fold_rms_mm`` (k,),
-    ``k``.
+    ``pose_err_mm`` (N,) the held-out error of each pose (in ``ms`` order, for paired
+    comparisons of levels on the same folds), ``k``.
     """
     if ms.n_poses < 2 * k:
         raise DataError(f"{ms.n_poses} poses are too few for {k}-fold cross-validation.",
                         where=ms.source or "measurement set", fix="Use fewer folds.")
     folds = np.array_split(np.random.default_rng(seed).permutation(ms.n_poses), k)
     errs, per = [], []
+    pose_err = np.empty(ms.n_poses)
     for f in folds:
         mask = np.ones(ms.n_poses, bool)
         mask[f] = False
@@ -82,6 +94,8 @@ def cross_validate(model: KinematicModel, ms: MeasurementSet, level: str, k: int
         held = ms.subset(f)
         e = np.linalg.norm(res.predict_points(held.q)[:, 0] - held.points[:, 0], axis=1)
         errs.append(e)
+        pose_err[f] = e * 1e3
         per.append(float(np.sqrt(np.mean(e ** 2)) * 1e3))
     allerr = np.concatenate(errs)
-    return {"rms_mm": float(np.sqrt(np.mean(allerr ** 2)) * 1e3), "fold_rms_mm": per, "k": k}
+    return {"rms_mm": float(np.sqrt(np.mean(allerr ** 2)) * 1e3), "fold_rms_mm": per,
+            "pose_err_mm": pose_err.tolist(), "k": k}

@@ -11,6 +11,7 @@ import numpy as np
 from calibkit import observability, se3
 from calibkit.errors import CalibkitError
 from calibkit.identify.checks import _check_joint_names
+from calibkit.identify.choice import validity_region
 from calibkit.identify.compliance import gravity_torques
 from calibkit.identify.stats import orientation_error_stats, position_error_stats
 from calibkit.kinematics import KinematicModel, delta_transform
@@ -48,6 +49,7 @@ class IdentificationResult:
     outliers: list = field(default_factory=list)  # (pose_id, residual_mm)
     warnings: list = field(default_factory=list)
     selection: list = field(default_factory=list)  # (name, PRESS) forward path when select="press"
+    validity: dict = field(default_factory=dict)  # joint -> [min, max] of the training poses
 
     def predict_points(self, q: np.ndarray) -> np.ndarray:
         """Predicted target points in the instrument frame, (N, K, 3) m, with compliance."""
@@ -119,6 +121,7 @@ class IdentificationResult:
             "outliers": [{"pose": int(p), "residual_mm": float(r)} for p, r in self.outliers],
             "warnings": list(self.warnings),
             "selection": [[nm, float(v)] for nm, v in self.selection],
+            "validity_region": dict(self.validity),
         }
 
 
@@ -166,7 +169,7 @@ class _ResultStage:
             if self.use_rot else None,
             iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
             train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
-            selection=selection)
+            selection=selection, validity=validity_region(self.ms.q, model.joint_names))
         # the result's model already holds p; keep the compliance for predictions
         result.train = position_error_stats(res_m[:, 0])
         if K > 1:
