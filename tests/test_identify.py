@@ -456,3 +456,34 @@ def test_extrapolation_and_condition_warnings(ur10e, rigid_cell):
     assert "validity_region" in rep
     assert condition_warning(35624.0).startswith("condition number 35,624")
     assert condition_warning(50.0) is None
+
+
+def _no_masses(model):
+    from calibkit.kinematics import KinematicModel
+    return KinematicModel(model.name + "_no_masses", model.joints, model.base_nominal,
+                          model.tool_nominal, None)
+
+
+@pytest.mark.parametrize("robot", ["ur10e", "ur10"])
+def test_compliance_without_link_masses_recovers_the_deflection(robot):
+    """Lumped gravity compliance (no link masses: an MDH table without masses, the built-in
+    ur10): runs, and predicts the virtual cell's deflection at the tool on hold-out poses
+    within 10 % (the truth uses the real inertials for ur10e)."""
+    from calibkit.identify.compliance import gravity_model, gravity_torques
+
+    true_model = calibkit.load_model(robot)
+    model = _no_masses(true_model)
+    assert gravity_model(model) == "lumped"
+    cell, tr, va = measured(true_model, SimConfig(), payload=10.0, seed=5, n_train=60)
+    comp = identify(model, tr, "full+compliance", payload_kg=10.0)
+    full = identify(model, tr, "full", payload_kg=10.0)
+    assert comp.evaluate(va)["rms_mm"] < 0.6 * full.evaluate(va)["rms_mm"]
+    Jq = model.joint_jacobian(va.q)[:, :3]  # (N, 3, n) at the flange
+    dq_true = np.array([cell.robot.deflection(q) for q in va.q])
+    dq_fit = comp.compliance * gravity_torques(model, va.q, 10.0)
+    d_true = np.einsum("nij,nj->ni", Jq, dq_true)
+    d_fit = np.einsum("nij,nj->ni", Jq, dq_fit)
+    rel = np.sqrt(np.mean(np.sum((d_fit - d_true) ** 2, 1)) / np.mean(np.sum(d_true ** 2, 1)))
+    print(f"\n{robot}: deflection at the flange {1e3 * np.sqrt(np.mean(np.sum(d_true ** 2, 1))):.3f}"
+          f" mm RMS, lumped model's error {100 * rel:.1f} %")
+    assert rel < 0.10
