@@ -16,7 +16,8 @@
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
-                      [--reregister-eval] [--select auto|press|none]
+                      [--reregister-eval] [--eval-point X,Y,Z (mm, tool frame)]
+                      [--select auto|press|none]
                       [--weighting auto|instrument|uniform] [--json OUT.json]
                       (--level a,b,c: several levels in one run, with a summary table)
 
@@ -271,6 +272,9 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                    help="use the first target point only, or every point of the rigid body")
     p.add_argument("--reregister-eval", action="store_true",
                    help="refit the instrument frame and target offsets on each evaluation set")
+    p.add_argument("--eval-point", action="append", type=_xyz_mm, metavar="X,Y,Z",
+                   help="the --eval sets' own target point, known in the tool frame, mm "
+                        "(separate from the training targets; repeat for each measured point)")
     p.add_argument("--payload-kg", type=float, default=0.0, help="declared payload (compliance)")
     p.add_argument("--robust", choices=("huber", "soft_l1"), help="robust loss")
     p.add_argument("--select", choices=("auto", "press", "none"), default="auto",
@@ -281,6 +285,17 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                    help="residual weights: the instrument's stated σ combined with the model's "
                         "residual level (auto, default), the stated σ alone, or equal")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
+
+
+def _xyz_mm(text: str):
+    """``X,Y,Z`` in mm → (3,) m (argparse type of ``--eval-point``)."""
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(abs(x) < 1e5 for x in v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z in mm (e.g. 0,0,150)")
+    return [x * 1e-3 for x in v]
 
 
 @subcommand("identify", "identify a kinematic model from measurement files", _configure_identify)
@@ -301,12 +316,18 @@ def _identify(args: argparse.Namespace) -> int:
 
     train = read(args.data)
     evals = {Path(p).name: read(p) for p in args.eval}
+    eval_points = None
+    if args.eval_point:  # the eval sets' own point(s): their first len(eval_point) points
+        k = len(args.eval_point)
+        evals = {n: ms.with_points(list(range(k))) if ms.n_points >= k else ms
+                 for n, ms in evals.items()}
+        eval_points = args.eval_point
     levels = [lv.strip() for lv in args.level.split(",") if lv.strip()]
     reports = {}
     for level in levels:
         _, report = identify_and_evaluate(model, train, evals, level=level,
                                           reregister_eval=args.reregister_eval,
-                                          payload_kg=args.payload_kg, robust=args.robust,
+                                          eval_points=eval_points, payload_kg=args.payload_kg, robust=args.robust,
                                           select=None if args.select == "none" else args.select,
                                           weighting=args.weighting)
         report["model"] = {"source": str(args.model), "joints": model.joint_names}

@@ -35,7 +35,10 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     level : str, optional
         Force the chosen level (default: cross-validated choice).
     payload_kg : float, optional
-        Declared payload during the measurements (default: the one the Collect step recorded).
+        Declared payload during the measurements (default: the one the Collect step recorded,
+        else cell.yaml's ``tool: {mass_kg, com_mm}``, else none). Without link masses in the
+        model, ``full+compliance`` uses the lumped gravity model
+        (:mod:`calibkit.identify.compliance`).
     folds : int
         Cross-validation folds for the choice.
 
@@ -49,9 +52,11 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     model = cell.model()
     collect = cell.require("03_collect", for_step=STEP)
     declared = collect.provenance.get("parameters", {})
+    tool = cell.config.get("tool") or {}  # cell.yaml's declared payload, when Collect has none
     if payload_kg is None:
-        payload_kg = float(declared.get("payload_kg", 0.0))
-    payload_com = tuple(declared.get("payload_com", (0.0, 0.0, 0.0)))
+        payload_kg = float(declared.get("payload_kg", tool.get("mass_kg") or 0.0))
+    payload_com = tuple(declared.get("payload_com", [v * 1e-3 for v in tool.get("com_mm")]
+                                     if tool.get("com_mm") else (0.0, 0.0, 0.0)))
     sets = collected_sets(cell, model)
     train, val = sets["train"], sets.get("validation")
     evals = {"validation": val} if val is not None else {}

@@ -182,3 +182,16 @@ def test_identify_bad_input_is_exit_2_with_the_cause(tmp_path, capsys):
     rc = main(["identify", "--model", "ur10e", "--data", str(SAMPLE / "ur10e_seed7_fit.csv"),
                "--level", "fulll"])
     assert rc == 2 and "fulll" in capsys.readouterr().err
+
+
+def test_identify_eval_point_in_mm(tmp_path, capsys):
+    """--eval-point X,Y,Z (mm, tool frame) evaluates the --eval sets on that known point."""
+    fit, hold = SAMPLE / "ur10e_seed7_fit.csv", SAMPLE / "ur10e_seed7_holdout.csv"
+    out = tmp_path / "ep.json"
+    rc = main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(hold),
+               "--level", "frames", "--eval-point", "0,0,150", "--json", str(out)])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["sets"]["ur10e_seed7_holdout.csv"]["eval_points_m"] == [[0.0, 0.0, 0.15]]
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--eval-point", "1,2"]) == 2
+    assert "is not X,Y,Z in mm" in capsys.readouterr().err

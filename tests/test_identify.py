@@ -487,3 +487,27 @@ def test_compliance_without_link_masses_recovers_the_deflection(robot):
     print(f"\n{robot}: deflection at the flange {1e3 * np.sqrt(np.mean(np.sum(d_true ** 2, 1))):.3f}"
           f" mm RMS, lumped model's error {100 * rel:.1f} %")
     assert rel < 0.10
+
+
+def test_known_evaluation_points_on_tiago(public_datasets):
+    """An evaluation set measured on another point of the hand: with that point known in the
+    tool frame (eval_points) the error is the calibration's, not the distance between points."""
+    from calibkit.identify import identify_and_evaluate
+    from calibkit.io import read_measurements
+
+    d = public_datasets / "figaroh-tiago"
+    joints = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
+    model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=joints,
+                                tool_frame="wrist_ft_tool_link")
+    _, tr = read_measurements(d / "qualisys_2021-11-30_static_postures.csv", joint_names=joints)
+    _, va = read_measurements(d / "qualisys_2021-11-26_static_postures.csv", joint_names=joints)
+    p3 = identify(model, tr, "offsets").target2tool[2]  # point 3 known in the tool frame
+    other = va.with_points([2])
+    res, rep = identify_and_evaluate(model, tr.with_points([0]), {"p3": other}, level="offsets",
+                                     eval_points={"p3": p3})
+    naive = res.evaluate(other)["rms_mm"]  # assumes the training target
+    known = rep["sets"]["p3"]["rms_mm"]
+    assert known < 10 < naive and rep["sets"]["p3"]["eval_points_m"] == [p3.tolist()]
+    assert known == pytest.approx(res.evaluate(other, points=p3[None])["rms_mm"])
+    with pytest.raises(calibkit.errors.DataError):
+        res.evaluate(other, points=np.zeros((2, 3)))

@@ -16,7 +16,8 @@ from calibkit.threads import small_problem
 
 def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
                           evals: dict | None = None, level: str = "full",
-                          reregister_eval: bool = False, **kw) -> tuple[IdentificationResult, dict]:
+                          reregister_eval: bool = False, eval_points: dict | None = None,
+                          **kw) -> tuple[IdentificationResult, dict]:
     """Identify on ``train`` and evaluate on each hold-out set: the table of the Identify step.
 
     Parameters
@@ -28,6 +29,10 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
     level : str
     reregister_eval : bool
         Refit only the instrument frame and target offsets on each evaluation set.
+    eval_points : dict name -> (K, 3) array, or (K, 3) array, optional
+        Per evaluation set, its own target point(s) known in the tool frame (m), separate from
+        the training targets (a test set measured with another probe point); one array applies
+        to every set. Sets without one use the fitted training targets.
     **kw
         Passed to :func:`identify`.
 
@@ -47,10 +52,16 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
     name = train.source or "train"
     out["sets"] = {name: dict(res.train, role="train")}
     out["nominal_sets"] = {name: dict(nominal.train, role="train")}
+    if eval_points is not None and not isinstance(eval_points, dict):
+        eval_points = {ename: eval_points for ename in (evals or {})}
     for ename, ms in (evals or {}).items():
-        out["sets"][ename] = dict(res.evaluate(ms, reregister=reregister_eval), role="validation")
-        out["nominal_sets"][ename] = dict(nominal.evaluate(ms, reregister=reregister_eval),
-                                          role="validation")
+        pts = (eval_points or {}).get(ename)
+        out["sets"][ename] = dict(res.evaluate(ms, reregister=reregister_eval, points=pts),
+                                  role="validation")
+        out["nominal_sets"][ename] = dict(nominal.evaluate(ms, reregister=reregister_eval,
+                                                           points=pts), role="validation")
+        if pts is not None:
+            out["sets"][ename]["eval_points_m"] = np.atleast_2d(pts).tolist()
     gap = [s["rms_mm"] / res.train["rms_mm"] for s in out["sets"].values()
            if s["role"] == "validation" and res.train.get("rms_mm")]
     if gap and max(gap) > 2.0:

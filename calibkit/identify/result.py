@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibkit import observability, se3
-from calibkit.errors import CalibkitError
+from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_joint_names
 from calibkit.identify.choice import validity_region
 from calibkit.identify.compliance import gravity_torques
@@ -51,11 +51,15 @@ class IdentificationResult:
     selection: list = field(default_factory=list)  # (name, PRESS) forward path when select="press"
     validity: dict = field(default_factory=dict)  # joint -> [min, max] of the training poses
 
-    def predict_points(self, q: np.ndarray) -> np.ndarray:
-        """Predicted target points in the instrument frame, (N, K, 3) m, with compliance."""
+    def predict_points(self, q: np.ndarray, points=None) -> np.ndarray:
+        """Predicted target points in the instrument frame, (N, K, 3) m, with compliance.
+
+        ``points`` (K, 3), m in the tool frame: other known points instead of the fitted
+        targets (an evaluation set measured with another probe point)."""
         q_eff = self._q_eff(q)
         T = self.model.fk(q_eff)
-        pts = np.einsum("nij,kj->nki", T[:, :3, :3], self.target2tool) + T[:, None, :3, 3]
+        t2t = self.target2tool if points is None else np.atleast_2d(np.asarray(points, float))
+        pts = np.einsum("nij,kj->nki", T[:, :3, :3], t2t) + T[:, None, :3, 3]
         inv = se3.inverse(self.instrument2base)
         return pts @ inv[:3, :3].T + inv[:3, 3]
 
@@ -74,7 +78,7 @@ class IdentificationResult:
         return q + self.compliance * gravity_torques(self.nominal, q, self.payload_kg,
                                                    self.payload_com)
 
-    def evaluate(self, ms: MeasurementSet, reregister: bool = False) -> dict:
+    def evaluate(self, ms: MeasurementSet, reregister: bool = False, points=None) -> dict:
         """Position-error statistics of this calibration on another measurement set.
 
         Parameters
@@ -84,6 +88,10 @@ class IdentificationResult:
         reregister : bool
             Refit only the instrument frame and target offsets on ``ms`` (for data taken with a
             re-placed instrument); the kinematic parameters stay as identified.
+        points : (K, 3) array_like, optional
+            The set's own target point(s), known in the tool frame, m (one per measured point
+            of ``ms``), instead of the training targets: an evaluation set measured with
+            another probe point. The instrument frame stays the training one.
 
         Returns
         -------
@@ -94,11 +102,22 @@ class IdentificationResult:
 
         _check_joint_names(self.model, ms)
         res = self
+        if points is not None:
+            points = np.atleast_2d(np.asarray(points, float))
+            if points.shape != (ms.n_points, 3) or not np.all(np.isfinite(points)):
+                raise DataError(f"Evaluation points of shape {points.shape} for a set with "
+                                f"{ms.n_points} measured point(s).", where=ms.source or "eval set",
+                                fix="Give one finite (x, y, z) in the tool frame (m) per "
+                                    "measured point.")
+            if reregister:
+                raise CalibkitError("Known evaluation points and re-registration exclude each "
+                                    "other (re-registration refits the target offsets).",
+                                    fix="Use one of them.")
         if reregister:
             res = identify(self.model, ms, level="frames", compliance=self.compliance,
                            payload_kg=self.payload_kg, payload_com=self.payload_com,
                            _nominal_for_gravity=self.nominal)
-        err = res.predict_points(ms.q) - ms.points
+        err = res.predict_points(ms.q, points) - ms.points
         out = position_error_stats(err[:, 0])
         if ms.n_points > 1:
             out["rms_mm_all_points"] = position_error_stats(err.reshape(-1, 3))["rms_mm"]
