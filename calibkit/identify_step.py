@@ -18,10 +18,12 @@ import pandas as pd
 from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 from calibkit.identify.choice import choose_level, describe_choice
+from calibkit.identify.compliance import gravity_model
 
 STEP = "04_identify"
 MODEL_URDF = "calibrated.urdf"
 MODEL_MDH = "calibrated_mdh.yaml"
+MODEL_CORRECTIONS = "calibrated_corrections.yaml"  # the URDF write-back, for a URDF model
 
 
 def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None = None,
@@ -101,14 +103,25 @@ def choice_text(run_out: dict) -> str:
 
 
 def write(cell, run_out: dict) -> Path:
-    """Export the chosen calibration (URDF + MDH table) and write the step's result."""
+    """Export the chosen calibration (URDF + MDH table) and write the step's result.
+
+    For a model loaded from the user's URDF, ``calibrated.urdf`` is that URDF with the
+    calibrated joint origins (same names, branches, inertials; frame ``calibkit_target`` at the
+    fitted target) and ``calibrated_corrections.yaml`` lists the changes; otherwise it is
+    calibkit's chain URDF (``base_link`` → ``tool``)."""
     lv = run_out["chosen"]
     res = run_out["results"][lv]
     rep = run_out["reports"][lv]
     step_dir = cell.step_dir(STEP)
     step_dir.mkdir(parents=True, exist_ok=True)
-    res.model.to_urdf(step_dir / MODEL_URDF)
+    # a model from the user's URDF: the calibrated values written back into a copy of it
+    own = bool((getattr(res.model, "urdf_origin", None) or {}).get("source"))
+    res.model.to_urdf(step_dir / MODEL_URDF, target2tool=res.target2tool[0] if own else None)
     res.model.to_mdh(step_dir / MODEL_MDH)
+    files = {"urdf": MODEL_URDF, "mdh": MODEL_MDH}
+    if own:
+        res.model.to_corrections_yaml(step_dir / MODEL_CORRECTIONS)
+        files["corrections"] = MODEL_CORRECTIONS
     val = rep["sets"].get("validation", {})
     nominal_val = rep["nominal_sets"].get("validation", {})
     goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
@@ -135,9 +148,10 @@ def write(cell, run_out: dict) -> Path:
         "compliance": None if res.compliance is None else [float(c) for c in res.compliance],
         "target2tool": res.target2tool.tolist(), "instrument2base": res.instrument2base.tolist(),
         "target_rotation": None if res.target_rotation is None else res.target_rotation.tolist(),
-        "files": {"urdf": MODEL_URDF, "mdh": MODEL_MDH},
+        "files": files,
         "choice": {k: v for k, v in (run_out.get("choice") or {}).items()},
         "validity_region": res.validity,
+        "gravity_model": gravity_model(res.nominal) if res.compliance is not None else None,
     }
     return cell.write_result(STEP, summary, data=data,
                              arrays={"residuals_m": res.residuals},

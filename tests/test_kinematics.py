@@ -131,7 +131,7 @@ def test_tiago_urdf(public_datasets, tmp_path):
     ref = PinocchioChain(path, tool_frame="wrist_ft_tool_link", joints=TIAGO_JOINTS).fk(q)
     assert np.abs(m.fk(q) - ref).max() <= 1e-9
     assert_jacobian_matches(m)
-    out = m.to_urdf(tmp_path / "tiago_calibrated.urdf")
+    out = m.to_urdf(tmp_path / "tiago_calibrated.urdf", own_urdf=False)  # calibkit's chain
     back = PinocchioChain(out, tool_frame="tool").fk(q)
     assert np.abs(back - m.fk(q)).max() <= 1e-9
     again = load_model(out, tool_frame="tool")
@@ -249,3 +249,44 @@ def test_bad_joint_array_shape():
     """q with the wrong number of columns is refused with the expected shape in the message."""
     with pytest.raises(calibkit.ModelError, match=r"expected \(N, 6\)"):
         load_model("ur10e").fk(np.zeros((3, 5)))
+
+
+def test_calibrated_values_written_back_into_the_users_urdf(public_datasets, tmp_path):
+    """TIAGo: to_urdf of a calibrated model loaded from the URDF is the user's URDF with only
+    the active joint origins (and the tool mount) changed: same names, branches, inertials;
+    same forward kinematics to 1e-9 through the same tool frame; the corrections as YAML."""
+    import pinocchio as pin
+    import yaml
+
+    path = public_datasets / "figaroh-tiago" / "tiago_48_schunk_nomesh.urdf"
+    m = load_model(path, joints=TIAGO_JOINTS, tool_frame="wrist_ft_tool_link")
+    p = m.nominal_params + np.random.default_rng(3).normal(0, 2e-3, len(m.param_names))
+    cal = m.with_params(p)
+    out = cal.to_urdf(tmp_path / "tiago_calibrated.urdf", target2tool=[0.01, 0.0, 0.02])
+    q = random_q(m, 500)
+    back = load_model(out, joints=TIAGO_JOINTS, tool_frame="wrist_ft_tool_link")
+    assert np.abs(back.fk(q) - cal.fk(q)).max() <= 1e-9
+    ref = PinocchioChain(out, tool_frame="wrist_ft_tool_link", joints=TIAGO_JOINTS).fk(q)
+    assert np.abs(ref - cal.fk(q)).max() <= 1e-9
+    a, b = pin.buildModelFromUrdf(str(path)), pin.buildModelFromUrdf(str(out))
+    names_a, names_b = {f.name for f in a.frames}, {f.name for f in b.frames}
+    assert names_a <= names_b and names_b - names_a == {
+        "wrist_ft_tool_link_calibrated", "wrist_ft_tool_link_calibration",
+        "calibkit_target", "calibkit_target_joint"}
+    assert a.nq == b.nq and list(a.names) == list(b.names)
+    assert sum(i.mass for i in a.inertias) == pytest.approx(sum(i.mass for i in b.inertias))
+    # the target frame sits at the fitted point on the tool
+    tgt = PinocchioChain(out, tool_frame="calibkit_target", joints=TIAGO_JOINTS).fk(q[:3])
+    assert np.abs(tgt[:, :3, 3] - (cal.fk(q[:3]) @ [0.01, 0, 0.02, 1])[:, :3]).max() <= 1e-9
+    # a joint off the chain keeps its origin; the nominal model written back is the original
+    import xml.etree.ElementTree as ET
+    orig, new = ET.parse(path).getroot(), ET.parse(out).getroot()
+    head = "head_1_joint"
+    assert orig.find(f"joint[@name='{head}']/origin").attrib == \
+        new.find(f"joint[@name='{head}']/origin").attrib
+    nominal_back = load_model(m.to_urdf(tmp_path / "nominal.urdf"), joints=TIAGO_JOINTS,
+                              tool_frame="wrist_ft_tool_link")
+    assert np.abs(nominal_back.fk(q) - m.fk(q)).max() <= 1e-9
+    corr = yaml.safe_load(cal.to_corrections_yaml(tmp_path / "corr.yaml").read_text())
+    assert set(TIAGO_JOINTS) <= set(corr["joints"])
+    assert len(corr["joints"]["arm_1_joint"]["change_xyz_mm"]) == 3

@@ -80,11 +80,44 @@ class _Export:
         lines.append("</robot>")
         return "\n".join(lines) + "\n"
 
-    def to_urdf(self, path, params=None) -> Path:
-        """Write :meth:`to_urdf_string` atomically to ``path``; load it back with
-        ``load_model(path, tool_frame="tool")``."""
+    def to_urdf(self, path, params=None, own_urdf: bool | None = None,
+                target2tool=None) -> Path:
+        """Write the model as a URDF, atomically, to ``path``.
+
+        For a model loaded from a URDF file (``own_urdf`` None or True): a copy of that URDF
+        with the calibrated joint origins written back — same link and joint names, every other
+        branch, inertials and meshes kept, plus the fixed frames ``<tool>_calibrated`` and
+        (with ``target2tool``, m) ``calibkit_target``
+        (:mod:`calibkit.kinematics.urdf_writeback`); load it back with
+        ``load_model(path, joints=..., tool_frame=<the same tool frame>)``. Otherwise
+        (``own_urdf=False``, or an MDH / built-in model): :meth:`to_urdf_string`, the chain
+        ``base_link`` → ``tool``; load it back with ``load_model(path, tool_frame="tool")``.
+        """
         path = Path(path)
-        _atomic_write_text(path, self.to_urdf_string(params))
+        info = getattr(self, "urdf_origin", None)
+        if own_urdf is None:
+            own_urdf = bool(info and info.get("source"))
+        if own_urdf:
+            from calibkit.kinematics.urdf_writeback import write_back_urdf_string
+
+            text = write_back_urdf_string(self, params, target2tool)
+        else:
+            text = self.to_urdf_string(params)
+        _atomic_write_text(path, text)
+        return path
+
+    def to_corrections_yaml(self, path, params=None) -> Path:
+        """The corrections written back into the user's URDF, as YAML (per joint: origin xyz m /
+        rpy rad, nominal, change in mm / mrad)."""
+        import yaml
+
+        from calibkit.kinematics.urdf_writeback import corrections
+
+        path = Path(path)
+        text = ("# calibkit: calibrated URDF joint origins (xyz m, rpy rad) and their change "
+                "from the nominal URDF (mm, mrad)\n")
+        text += yaml.safe_dump(corrections(self, params), sort_keys=False, width=120)
+        _atomic_write_text(path, text)
         return path
 
     def to_mdh_dict(self, params=None) -> dict:

@@ -191,7 +191,10 @@ class KinematicModel(_Export):
         nj = 5 * self.n_joints
         base = self.base_nominal @ delta_transform(full[nj: nj + 6])
         tool = self.tool_nominal @ delta_transform(full[nj + 6: nj + 12])
-        return KinematicModel(self.name, joints, base, tool, self.link_inertials, self.source)
+        out = KinematicModel(self.name, joints, base, tool, self.link_inertials, self.source)
+        if getattr(self, "urdf_origin", None) is not None:  # the URDF it came from (write-back)
+            out.urdf_origin = self.urdf_origin
+        return out
 
     # ------------------------------------------------------------------ kinematics
     def _check_q(self, q) -> np.ndarray:
