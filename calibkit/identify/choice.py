@@ -137,12 +137,17 @@ def choose_level(levels, cv: dict, holdout: dict | None = None, train: dict | No
     threshold = mse[best] + out["se_mm2"][chosen]
     rms = {lv: np.sqrt(mse[lv]) for lv in levels}
     if chosen == best:
-        others = [lv for lv in eligible if lv != best]
+        simpler = eligible[:eligible.index(best)]
+        others = [lv for lv in eligible if lv != best and lv not in simpler]
         margin = f"{chosen}: lowest cross-validated RMS, {rms[chosen]:.3f} mm"
+
+        def gaps(lvs):
+            return ", ".join(f"{lv} +{mse[lv] - mse[best]:.2f} mm² (1 SE {out['se_mm2'][lv]:.2f})"
+                             for lv in lvs)
+        if simpler:
+            margin += f"; simpler eligible levels are more than one SE worse: {gaps(simpler)}"
         if others:
-            gaps = ", ".join(f"{lv} +{mse[lv] - mse[best]:.2f} mm² (1 SE {out['se_mm2'][lv]:.2f})"
-                             for lv in others)
-            margin += f"; simpler eligible levels are more than one SE worse: {gaps}"
+            margin += f"; richer levels are worse in cross-validation: {gaps(others)}"
     else:
         margin = (f"{chosen}: cross-validated RMS {rms[chosen]:.3f} mm vs {rms[best]:.3f} mm for "
                   f"{best}, a mean squared error {mse[chosen] - mse[best]:.2f} mm² higher, "
