@@ -245,7 +245,9 @@ def parameter_table(res) -> pd.DataFrame:
             rows.append({"parameter": f"{j}.compliance", "nominal": 0.0, "identified": c,
                          "change": c * 1e6, "std": res.std.get(f"{j}.compliance", np.nan) * 1e6,
                          "unit": "µrad/(N·m)"})
-    return pd.DataFrame(rows).set_index("parameter")
+    # frames-only (the nominal model): no model parameter changed, an empty table
+    return pd.DataFrame(rows, columns=["parameter", "nominal", "identified", "change", "std",
+                                       "unit"]).set_index("parameter")
 
 
 def _validation_errors(run_out, level):
