@@ -1,8 +1,8 @@
 """The Identify step over a cell folder: fit the levels, choose one honestly, export, record.
 
 The level is chosen on the *training* data by k-fold cross-validation, with the estimate's own
-uncertainty: the simplest level whose cross-validated error is within one standard error of the
-best (:func:`calibkit.identify.choice.choose_level`). The hold-out set does not pick the level
+margin shown: the lowest cross-validated error, each other level's difference with its standard
+error (:func:`calibkit.identify.choice.choose_level`). The hold-out set does not pick the level
 (choosing by the hold-out RMS and reporting that same RMS would flatter the calibration), but it
 vetoes: a level worse than the frames-only (nominal) model on the hold-out poses — or, without
 hold-out, in cross-validation — is never chosen, and the verdict says so.

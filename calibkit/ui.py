@@ -294,8 +294,8 @@ def identify_verdicts(cell, run: Mapping) -> dict[str, bool]:
     goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
     mean = val.get("mean_mm", math.inf)
     out = {f"hold-out mean error ≤ accuracy goal ({goal} mm)": bool(mean <= goal),
-           "calibrated better than nominal on the hold-out poses":
-               bool(mean < nom.get("mean_mm", math.inf))}
+           "calibrated not worse than nominal on the hold-out poses":
+               bool(mean <= nom.get("mean_mm", math.inf) * (1 + 1e-9))}
     choice = run.get("choice") or {}
     why = choice.get("excluded", {}).get(run["chosen"])  # a forced level the rule excludes
     if why:

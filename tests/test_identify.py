@@ -412,9 +412,10 @@ def test_variance_components_at_the_solution(ur10e, rigid_cell):
     assert full.evaluate(tr)["rms_mm"] == pytest.approx(inst.evaluate(tr)["rms_mm"], rel=1e-6)
 
 
-def test_level_choice_never_worse_than_nominal_and_one_standard_error():
+def test_level_choice_never_worse_than_nominal_with_the_margin_stated():
     """choose_level: a level worse than frames-only on hold-out is excluded with the reason in
-    words; among the rest the simplest within one (paired) SE of the best CV wins."""
+    words; among the rest the lowest CV wins, each other level's gap stated with its (paired)
+    SE."""
     from calibkit.identify.choice import choose_level, describe_choice
 
     rng = np.random.default_rng(0)
@@ -422,12 +423,15 @@ def test_level_choice_never_worse_than_nominal_and_one_standard_error():
     cv = {"frames": {"rms_mm": 2.0, "pose_err_mm": base * 1.5},
           "offsets": {"rms_mm": 1.5, "pose_err_mm": base * 1.01},
           "full": {"rms_mm": 1.4, "pose_err_mm": base}}
-    # offsets within one SE of full → offsets; full worse on hold-out than frames → excluded
+    # full worse on hold-out than frames → excluded, offsets (lowest CV of the rest) chosen
     c = choose_level(["frames", "offsets", "full"], cv, holdout={"frames": 1.0, "offsets": 0.9,
                                                                   "full": 1.2})
     assert c["chosen"] == "offsets" and "full" in c["excluded"]
     assert "worse than frames-only on the hold-out poses (1.200 vs 1.000 mm" in c["excluded"]["full"]
     assert any("not chosen: full" in line for line in describe_choice(c))
+    # without the veto the lowest CV wins even when offsets is within one SE of it
+    c = choose_level(["frames", "offsets", "full"], cv)
+    assert c["chosen"] == "full" and "full: lowest cross-validated RMS" in c["margin"]
     # a clearly better level is chosen; its margin is stated
     cv["offsets"]["pose_err_mm"] = base * 1.3
     c = choose_level(["frames", "offsets", "full"], cv)
