@@ -29,7 +29,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from calibkit.errors import DataError, ModelError
+from calibkit.errors import DataError
+# the limits and the pose helpers live beside the payload code that also needs them (the F/T
+# pose plan), so that calibkit.payload never imports this module
+from calibkit.payload.limits import ExcitationLimits, _center_pose, _clearance_points  # noqa: F401
 
 __all__ = ["PRESETS", "ExcitationLimits", "FourierTrajectory", "ExcitationDesign",
            "design_excitation", "excitation_condition", "regressor_weights"]
@@ -41,78 +44,6 @@ PRESETS = {
     "thorough": {"base_frequency_hz": 0.1, "harmonics": 6, "periods": 20, "max_iter": 100,
                  "n_starts": 3, "n_eval": 150},
 }
-
-
-@dataclass(frozen=True)
-class ExcitationLimits:
-    """What the excitation trajectory must respect.
-
-    Attributes
-    ----------
-    lower, upper : (n,) arrays
-        Joint position limits, rad / m (already including any safety margin).
-    max_velocity, max_acceleration : (n,) arrays
-        rad/s (m/s), rad/s² (m/s²).
-    z_min : float or None
-        Minimum height above the base plane of the elbow, the wrist joints and the flange, m
-        (frames 3 … n and the tool of ``model.joint_frames``); None: no floor check.
-    """
-
-    lower: np.ndarray
-    upper: np.ndarray
-    max_velocity: np.ndarray
-    max_acceleration: np.ndarray
-    z_min: float | None = 0.15
-
-    def __post_init__(self):
-        for name in ("lower", "upper", "max_velocity", "max_acceleration"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), float).ravel().copy())
-        n = self.lower.size
-        if any(getattr(self, k).size != n for k in ("upper", "max_velocity", "max_acceleration")):
-            raise ModelError("ExcitationLimits arrays must all have one value per joint.",
-                             where="ExcitationLimits", fix="Give n values for each limit.")
-        if np.any(self.upper <= self.lower) or np.any(self.max_velocity <= 0) or np.any(
-                self.max_acceleration <= 0):
-            raise ModelError("ExcitationLimits need lower < upper and positive velocity and "
-                             "acceleration limits.", where="ExcitationLimits",
-                             fix="Check the joint limits and the speed settings.")
-
-    @classmethod
-    def from_model(cls, model, max_velocity=None, max_acceleration=None, margin: float = 0.1,
-                   z_min: float | None = 0.15) -> "ExcitationLimits":
-        """Limits from a model's joint limits shrunk by ``margin`` (rad / m).
-
-        Parameters
-        ----------
-        model : calibkit.kinematics.KinematicModel
-        max_velocity, max_acceleration : float or (n,) array_like, optional
-            rad/s (m/s), rad/s² (m/s²). Default: 1.2 rad/s and 3 rad/s² on the arm joints,
-            2.5 rad/s and 10 rad/s² on the last three (wrist) joints, whose accelerations carry
-            the payload's inertia into the torques and whose motion moves little mass;
-            0.25 m/s and 1 m/s² on prismatic joints. A fenced cell (this is not a
-            collaborative speed: check the cell's layout and lower them where needed).
-        margin : float
-            Distance kept from each joint limit.
-        z_min : float or None
-            Floor clearance, m.
-        """
-        n = model.n_joints
-        lo = np.asarray(model.lower, float) + margin
-        hi = np.asarray(model.upper, float) - margin
-        wrist = np.arange(n) >= max(n - 3, 1)
-        prism = np.array([t == "prismatic" for t in model.joint_types])
-        v_def = np.where(prism, 0.25, np.where(wrist, 2.5, 1.2))
-        a_def = np.where(prism, 1.0, np.where(wrist, 10.0, 3.0))
-        v = v_def if max_velocity is None else np.broadcast_to(
-            np.asarray(max_velocity, float), (n,))
-        a = a_def if max_acceleration is None else np.broadcast_to(
-            np.asarray(max_acceleration, float), (n,))
-        return cls(lo, hi, v, a, z_min)
-
-    def to_dict(self) -> dict:
-        return {"lower": self.lower.tolist(), "upper": self.upper.tolist(),
-                "max_velocity": self.max_velocity.tolist(),
-                "max_acceleration": self.max_acceleration.tolist(), "z_min": self.z_min}
 
 
 @dataclass(frozen=True)
@@ -280,13 +211,6 @@ class FourierTrajectory:
         return replace(self, periods=int(periods))
 
 
-def _clearance_points(model, q) -> np.ndarray:
-    """(N, K, 3) points whose height is checked: frame origins 3 … n and the tool."""
-    F = model.joint_frames(np.atleast_2d(q))
-    idx = list(range(min(3, F.shape[1] - 1), F.shape[1]))
-    return F[:, idx][:, :, :3, 3]
-
-
 def regressor_weights(model, dyn=None, n_poses: int = 200, seed: int = 0) -> np.ndarray:
     """Per-joint torque scales (N·m) for weighting the regressor rows.
 
@@ -427,22 +351,6 @@ def _design_matrix(dyn, q, qd, qdd, w, coulomb_velocity=0.05):
     Yf = friction_regressor(qd, coulomb_velocity=coulomb_velocity)
     M = np.concatenate([Yp, Yf], axis=2) / w[None, :, None]
     return M.reshape(-1, M.shape[2])
-
-
-def _center_pose(model, limits: ExcitationLimits, rng) -> np.ndarray:
-    """A start pose inside the limits with the arm well above the floor."""
-    lo, hi = limits.lower, limits.upper
-    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    cand = mid + rng.uniform(-0.6, 0.6, (4000, lo.size)) * half
-    score = np.min(1.0 - np.abs(cand - mid) / half, axis=1)
-    if limits.z_min is not None:
-        z = _clearance_points(model, cand)[..., 2].min(axis=1) - limits.z_min
-        score = np.where(z > 0.25, score + np.minimum(z, 0.6), -np.inf)
-    if not np.isfinite(score.max()):
-        raise DataError("No pose inside the joint limits keeps the arm above the floor "
-                        "clearance.", where="design_excitation",
-                        fix="Lower limits.z_min or widen the joint limits.")
-    return cand[int(np.argmax(score))]
 
 
 def design_excitation(model, preset: str = "short", limits: ExcitationLimits | None = None,
@@ -629,3 +537,97 @@ def design_excitation(model, preset: str = "short", limits: ExcitationLimits | N
                                       return_null=True)
     return ExcitationDesign(traj, limits, preset, cond, float(np.exp(first_f)), null, iters,
                             time.perf_counter() - t0, history)
+
+
+# ====================================================================== the programme file
+#: Files of the programme in ``steps/06_payload/``: the sampled trajectory a controller (or a
+#: streaming client) plays, the URScript that plays the same series with servoj, and the design.
+PROGRAMME_FILES = {"csv": "excitation.csv", "urscript": "excitation.script",
+                   "design": "excitation.json", "ft_csv": "ft_poses.csv",
+                   "ft_urscript": "ft_poses.script"}
+PROGRAMME_STEP = "06_payload"
+
+
+def _design_from_dict(d: dict) -> ExcitationDesign:
+    s, lim = d["summary"], d["limits"]
+    return ExcitationDesign(
+        FourierTrajectory.from_dict(d["trajectory"]),
+        ExcitationLimits(lim["lower"], lim["upper"], lim["max_velocity"], lim["max_acceleration"],
+                         lim["z_min"]),
+        s["preset"], float(s["condition_number"]), float(s["initial_condition_number"]),
+        int(s["n_structural_null"]), int(s["iterations"]), float(s["design_s"]))
+
+
+def _write_ft_poses(d, model, n: int = 6) -> None:
+    """``ft_poses.csv`` (pose, joints in rad) and, for a 6-axis arm, ``ft_poses.script``: the
+    static poses of the F/T cross-check (:func:`calibkit.payload.ft_pose_plan`), each held 2 s."""
+    from calibkit import urscript
+    from calibkit.cell import atomic_write_bytes
+    from calibkit.payload import ft_pose_plan
+
+    q = ft_pose_plan(model, n)
+    rows = ["pose," + ",".join(model.joint_names)]
+    rows += [f"{i}," + ",".join(f"{v:.10g}" for v in qi) for i, qi in enumerate(q)]
+    atomic_write_bytes(d / PROGRAMME_FILES["ft_csv"], ("\n".join(rows) + "\n").encode("utf-8"))
+    if model.n_joints == 6:
+        text = urscript.plan_program(q, settle_s=2.0, name="calibkit_ft_poses",
+                                     title="calibkit F/T payload poses: hold each 2 s while "
+                                           "the RTDE recorder logs ft_raw_wrench")
+        atomic_write_bytes(d / PROGRAMME_FILES["ft_urscript"], text.encode("utf-8"))
+
+
+def programme(cell, model, preset: str = "short", smoke: bool = False, rate_hz: float = 125.0,
+              progress: bool = False) -> ExcitationDesign | None:
+    """The excitation programme of step 06, as files the controller runs.
+
+    Designs a trajectory (:func:`design_excitation`) and writes, in ``steps/06_payload/``,
+    ``excitation.csv`` (the joint trajectory sampled at ``rate_hz``:
+    :func:`calibkit.io.trajectory.trajectory_csv`), ``excitation.script`` (URScript, ``servoj``),
+    ``excitation.json`` (the design) and the F/T cross-check's static poses ``ft_poses.csv`` /
+    ``ft_poses.script``. A programme already written for the same preset and
+    model is reused. When joint logs are already stored for the step but no programme was
+    written (a real cell's logs of another excitation), nothing is designed: the step analyses
+    the trajectory in the logs as it is, and None is returned.
+
+    Parameters
+    ----------
+    cell : calibkit.cell.Cell
+    model : KinematicModel
+    preset : {"short", "thorough"}
+    smoke : bool
+        Small, fast sizes (tests): 3 optimiser iterations, 2 periods.
+    rate_hz : float
+        Rows per second of ``excitation.csv``.
+
+    Returns
+    -------
+    ExcitationDesign or None
+    """
+    import json
+
+    from calibkit import inputs
+    from calibkit.cell import atomic_write_bytes
+    from calibkit.io.trajectory import excitation_urscript, trajectory_csv
+
+    d = cell.step_dir(PROGRAMME_STEP)
+    key = {"preset": preset, "smoke": bool(smoke), "model": cell.model_sha256()}
+    path = d / PROGRAMME_FILES["design"]
+    if path.is_file():
+        saved = json.loads(path.read_text(encoding="utf-8"))
+        if saved.get("key") == key and (d / PROGRAMME_FILES["csv"]).is_file():
+            return _design_from_dict(saved)
+    if inputs.inputs(cell, PROGRAMME_STEP, "loaded_log"):
+        return None
+    sizes = {"max_iter": 3, "periods": 2, "n_eval": 60} if smoke else {}
+    design = design_excitation(model, preset, progress=progress, **sizes)
+    tr = design.trajectory
+    atomic_write_bytes(d / PROGRAMME_FILES["csv"], trajectory_csv(
+        tr, model.joint_names, model.name, rate_hz).encode("utf-8"))
+    if model.n_joints == 6:
+        atomic_write_bytes(d / PROGRAMME_FILES["urscript"], excitation_urscript(
+            tr, title=f"calibkit excitation for {model.name}, preset {preset}").encode("utf-8"))
+    _write_ft_poses(d, model)
+    blob = {"key": key, "trajectory": tr.to_dict(), "summary": design.summary(),
+            "limits": design.limits.to_dict()}
+    atomic_write_bytes(path, json.dumps(blob, indent=1).encode("utf-8"))
+    return design

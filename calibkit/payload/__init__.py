@@ -24,7 +24,13 @@ import X`` as before):
 - ``ft`` — :func:`identify_payload_ft` (:class:`FTPayloadResult`), :func:`ft_pose_plan`.
 - ``deflection`` — :func:`deflection_effect` of a wrongly declared payload,
   :func:`typical_compliance`.
-- ``step`` — :func:`model_for_step`, :func:`step_record` (what 06_payload writes).
+- ``limits`` — :class:`ExcitationLimits` and the pose helpers shared with
+  :mod:`calibkit.excitation` (which imports this package, never the other way round).
+- ``files`` — the step's input kinds (``loaded_log``, ``unloaded_log``, ``ft_log``,
+  ``drives``; registered on import), :func:`read_log`, :func:`read_ft`,
+  :func:`static_wrenches`, :func:`torque_constants`.
+- ``step`` — :func:`model_for_step`, :func:`declaration`, :func:`run` (the analysis of the
+  logs in ``raw/06_payload/``), :func:`step_record` / :func:`record` (what 06_payload writes).
 
 Frames: the payload is expressed in the model's tool frame, which is the mounting flange for
 the built-in models (UR ``tool0``, KUKA ``FLANGE``, ABB ``tool0``). SI units throughout
@@ -41,7 +47,9 @@ from calibkit.payload.joint_logs import (JOINT_LOG_MAGIC, joint_log_csv, joint_l
                                          merge_joint_logs, read_joint_log, store_joint_log,
                                          torques_from_currents)
 from calibkit.payload.signals import FilteredSamples, filter_and_differentiate
-from calibkit.payload.step import model_for_step, step_record
+from calibkit.payload.files import read_ft, read_log, static_wrenches, torque_constants
+from calibkit.payload.step import (consistency_table, declaration, formats_table,
+                                   logged_trajectory, model_for_step, record, run, step_record)
 from calibkit.payload.torque import PayloadResult, identify_payload
 
 # public in the flat module but never in __all__: kept for attribute access, not star-exported
@@ -55,5 +63,11 @@ __all__ = [
     "store_joint_log", "read_joint_log", "model_for_step", "step_record",
     "merge_joint_logs", "torques_from_currents", "FilteredSamples", "filter_and_differentiate",
     "PayloadResult", "identify_payload", "FTPayloadResult", "identify_payload_ft",
-    "ft_pose_plan", "deflection_effect", "typical_compliance",
+    "ft_pose_plan", "deflection_effect", "typical_compliance", "read_log", "read_ft",
+    "static_wrenches", "torque_constants", "declaration", "run", "record", "logged_trajectory",
+    "consistency_table", "formats_table",
 ]
+
+from calibkit.payload import files as _files  # noqa: E402
+
+_files._register()

@@ -100,7 +100,8 @@ def _equilibrated_cond(M) -> float:
 
 
 def identify_payload_ft(model, wrenches, q=None, sensor2flange=None, params=None,
-                        gravity=DEFAULT_GRAVITY, unresolvable: str = "raise") -> FTPayloadResult:
+                        gravity=DEFAULT_GRAVITY, unresolvable: str = "raise",
+                        rotations=None) -> FTPayloadResult:
     """Mass, centre of mass and sensor offsets from a wrist F/T sensor at ≥ 4 static poses.
 
     At pose k the sensor (frame s) reads the payload's weight in its own frame plus constant
@@ -128,6 +129,9 @@ def identify_payload_ft(model, wrenches, q=None, sensor2flange=None, params=None
     gravity : (3,) array_like
         Base frame, m/s².
     unresolvable : {"raise", "warn"}
+    rotations : (N, 3, 3) array_like, optional
+        Flange orientations in the base frame per pose, instead of joint readings (a log of
+        flange poses); default ``wrenches.attrs["rotations"]`` when the table has no joints.
 
     Returns
     -------
@@ -140,7 +144,19 @@ def identify_payload_ft(model, wrenches, q=None, sensor2flange=None, params=None
         from fewer than 2 independent directions), or a payload below the sensor's noise.
     """
     warn_list: list = []
-    if isinstance(wrenches, pd.DataFrame):
+    if rotations is None and isinstance(wrenches, pd.DataFrame) and any(
+            j not in wrenches.columns for j in model.joint_names):
+        rotations = wrenches.attrs.get("rotations")
+    if rotations is not None:
+        rotations = np.asarray(rotations, float).reshape(-1, 3, 3)
+        W = (wrenches[["fx", "fy", "fz", "tx", "ty", "tz"]].to_numpy(float)
+             if isinstance(wrenches, pd.DataFrame) else np.atleast_2d(np.asarray(wrenches, float)))
+        q = np.zeros((W.shape[0], model.n_joints))
+        if rotations.shape[0] != W.shape[0]:
+            raise DataError(f"{rotations.shape[0]} flange orientations for {W.shape[0]} "
+                            "wrenches.", where="identify_payload_ft(rotations=...)",
+                            fix="Give one orientation per pose.")
+    elif isinstance(wrenches, pd.DataFrame):
         axes = ["fx", "fy", "fz", "tx", "ty", "tz"]
         missing = [c for c in [*model.joint_names, *axes] if c not in wrenches.columns]
         if missing:
@@ -172,6 +188,8 @@ def identify_payload_ft(model, wrenches, q=None, sensor2flange=None, params=None
     S = np.eye(4) if sensor2flange is None else np.asarray(sensor2flange, float)
     g = np.asarray(gravity, float).reshape(3)
     T = model.fk(q, params) @ S
+    if rotations is not None:
+        T[:, :3, :3] = rotations @ S[:3, :3]
     g_s = np.einsum("nji,j->ni", T[:, :3, :3], g)  # R_s2bᵀ g
     Af, At = _ft_matrices(g_s)
     cf, ct = _equilibrated_cond(Af), _equilibrated_cond(At)
@@ -249,7 +267,7 @@ def ft_pose_plan(model, n: int = 6, center=None, seed: int = 0, spread: float = 
     (n, n_joints) array
         Joint readings, rad / m.
     """
-    from calibkit.excitation import ExcitationLimits, _center_pose, _clearance_points
+    from calibkit.payload.limits import ExcitationLimits, _center_pose, _clearance_points
 
     if n < 4:
         raise DataError(f"{n} poses are too few for the F/T method.", where="ft_pose_plan",

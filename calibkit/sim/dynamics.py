@@ -36,7 +36,7 @@ import pinocchio as pin
 from calibkit.errors import DataError, ModelError
 
 __all__ = ["DynamicsConfig", "TrueDynamics", "JointTorqueSensor", "FTSensor",
-           "measure_static_wrenches", "demo_tool", "dynamics_rng"]
+           "measure_static_wrenches", "record_static_wrenches", "demo_tool", "dynamics_rng"]
 
 #: spawn-key of the dynamics stream in a cell's SeedSequence (the cell uses 0, 1, 2)
 _SPAWN_KEY = 6
@@ -610,3 +610,31 @@ def measure_static_wrenches(cell, sensor: FTSensor, q_cmd, samples: int = 100,
                      "units": {"f": "N", "t": "N m", "joints": "rad / m"},
                      "frame": "sensor"})
     return df
+
+
+def record_static_wrenches(cell, sensor: FTSensor, q_cmd, samples: int = 25,
+                           rate_hz: float = 125.0, settle_s: float = 1.0) -> pd.DataFrame:
+    """Visit static poses and log every F/T reading, as a recorder running meanwhile would
+    (no averaging: :func:`measure_static_wrenches` averages).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``pose``, ``t`` (cell clock), the joint readings, ``fx fy fz`` (N), ``tx ty tz``
+        (N·m): ``samples`` rows per pose at ``rate_hz``.
+    """
+    q_cmd = np.atleast_2d(np.asarray(q_cmd, float))
+    rows = []
+    for i, q in enumerate(q_cmd):
+        cell.robot.check_command(q)
+        cell.wait(cell.move_time(cell.robot.reading(), q))
+        cell.robot.move_to(q)
+        cell.wait(settle_s)
+        for _ in range(int(samples)):
+            w = sensor.read_wrench()
+            row = {"pose": i, "t": cell.time_s}
+            row.update(dict(zip(cell.joint_names, cell.robot.reading())))
+            row.update(dict(zip(("fx", "fy", "fz", "tx", "ty", "tz"), w)))
+            rows.append(row)
+            cell.wait(1.0 / rate_hz)
+    return pd.DataFrame(rows)
