@@ -49,7 +49,8 @@ from calibkit.payload.joint_logs import (JOINT_LOG_MAGIC, joint_log_csv, joint_l
 from calibkit.payload.signals import FilteredSamples, filter_and_differentiate
 from calibkit.payload.files import read_ft, read_log, static_wrenches, torque_constants
 from calibkit.payload.step import (consistency_table, declaration, formats_table,
-                                   logged_trajectory, model_for_step, record, run, step_record)
+                                   logged_trajectory, model_for_step, record, run, step_record,
+                                   verdicts)
 from calibkit.payload.torque import PayloadResult, identify_payload
 
 # public in the flat module but never in __all__: kept for attribute access, not star-exported
@@ -64,7 +65,7 @@ __all__ = [
     "merge_joint_logs", "torques_from_currents", "FilteredSamples", "filter_and_differentiate",
     "PayloadResult", "identify_payload", "FTPayloadResult", "identify_payload_ft",
     "ft_pose_plan", "deflection_effect", "typical_compliance", "read_log", "read_ft",
-    "static_wrenches", "torque_constants", "declaration", "run", "record", "logged_trajectory",
+    "static_wrenches", "torque_constants", "declaration", "run", "record", "verdicts", "logged_trajectory",
     "consistency_table", "formats_table",
 ]
 

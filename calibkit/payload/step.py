@@ -23,7 +23,7 @@ from calibkit.payload.ft import FTPayloadResult, identify_payload_ft
 from calibkit.payload.inertia import InertialParameters
 from calibkit.payload.torque import PayloadResult, identify_payload
 
-__all__ = ["model_for_step", "declaration", "run", "record", "logged_trajectory", "step_record",
+__all__ = ["model_for_step", "declaration", "run", "record", "verdicts", "logged_trajectory", "step_record",
            "consistency_table", "formats_table"]
 
 
@@ -258,6 +258,12 @@ def step_record(result: PayloadResult | None, ft: FTPayloadResult | None = None,
                               "compliance_source": compliance_source}
         summary["wrong_payload_error_mm"] = float(np.max(deflection["error_mm"]))
     return summary, data, arrays
+
+
+def verdicts(summary: dict) -> dict:
+    """The step's own verdicts for the Accept button."""
+    return {"physically consistent": bool(summary.get("physically_consistent")),
+            "every parameter excited": not summary.get("not_excited")}
 
 
 def record(run: dict, programme=None) -> tuple[dict, dict, dict]:

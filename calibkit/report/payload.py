@@ -22,8 +22,11 @@ FIGURES = {"trajectory": "trajectory.png", "torque_fit": "torque_fit.png",
 
 
 # ---------------------------------------------------------------------- figures
-def plot_trajectory(trajectory, limits=None, joint_names=None, n: int = 400):
-    """Positions, velocities and accelerations of an excitation trajectory over one period.
+def plot_trajectory(trajectory, limits=None, joint_names=None, n: int | None = None,
+                    title: str | None = None):
+    """Positions, velocities and accelerations of an excitation trajectory over one period
+    (a designed :class:`~calibkit.excitation.FourierTrajectory`, or the trajectory in a log:
+    :func:`calibkit.payload.logged_trajectory`, over its whole duration).
 
     Returns
     -------
@@ -31,6 +34,7 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int = 400):
     """
     from matplotlib.figure import Figure
 
+    n = n or max(400, int(40 * trajectory.period_s))
     t = np.linspace(0.0, trajectory.period_s, n)
     q, qd, qdd = trajectory.evaluate(t)
     names = joint_names or [f"joint {j + 1}" for j in range(q.shape[1])]
@@ -49,10 +53,14 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int = 400):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=3, loc="upper right")
-    axes[-1].set_xlabel(f"time (s), one period of {trajectory.period_s:.3g} s "
-                        f"(run {trajectory.periods}×)")
-    fig.suptitle(f"Excitation trajectory: {trajectory.harmonics} harmonics of "
-                 f"{trajectory.base_frequency_hz:.3g} Hz (dotted: limits)")
+    if hasattr(trajectory, "harmonics"):
+        axes[-1].set_xlabel(f"time (s), one period of {trajectory.period_s:.3g} s "
+                            f"(run {trajectory.periods}×)")
+        title = title or (f"Excitation trajectory: {trajectory.harmonics} harmonics of "
+                          f"{trajectory.base_frequency_hz:.3g} Hz (dotted: limits)")
+    else:
+        axes[-1].set_xlabel("time (s) from the log's first row")
+    fig.suptitle(title or "Trajectory")
     return fig
 
 
@@ -167,11 +175,25 @@ def trajectory_scene(model, trajectory, n_frames: int = 120, title: str | None =
     return scene
 
 
-def save_figures(cell, result=None, design=None, effect=None, model=None) -> dict:
-    """Write the step's figures as PNG into ``steps/06_payload/``; returns {key: path}."""
+def save_figures(cell, result=None, design=None, effect=None, model=None,
+                 trajectory=None) -> dict:
+    """Write the step's figures as PNG into ``steps/06_payload/``; returns {key: path}.
+
+    ``trajectory``: the trajectory in the logs (:func:`calibkit.payload.logged_trajectory`),
+    shown instead of a ``design`` (what ran, not what was planned)."""
     d = cell.step_dir(STEP)
     out = {}
-    if design is not None:
+    if trajectory is not None:
+        cond = f", condition number {result.condition_number:.3g}" if result is not None else ""
+        fig = plot_trajectory(trajectory, None, list(model.joint_names) if model is not None
+                              else None, title=f"Trajectory in the loaded log: "
+                              f"{trajectory.duration_s:.0f} s{cond}")
+        fig.savefig(d / FIGURES["trajectory"], dpi=110)
+        out["trajectory"] = d / FIGURES["trajectory"]
+        if model is not None:
+            trajectory_scene(model, trajectory, n_frames=24).save_png(d / FIGURES["scene"])
+            out["scene"] = d / FIGURES["scene"]
+    elif design is not None:
         names = list(model.joint_names) if model is not None else None
         fig = plot_trajectory(design.trajectory, design.limits, names)
         fig.savefig(d / FIGURES["trajectory"], dpi=110)
@@ -251,9 +273,15 @@ def payload_section(cell, result) -> Markup:
     if s.get("poorly_excited"):
         out.append(escape("Poorly excited (large uncertainty): "
                           + ", ".join(s["poorly_excited"]) + ".") + "\n\n")
-    rows = [("Excitation", f"{d.get('trajectory_summary', {}).get('preset', '–')}, "
-             f"{fmt(s.get('trajectory_s'), 's', 0)}, condition number "
-             f"{fmt(s.get('condition_number'), None, 1)}"),
+    ts = d.get("trajectory_summary") or {}
+    prog = (d.get("programme") or {}).get("summary") or {}
+    rows = [("Excitation (the loaded log)", f"{fmt(s.get('trajectory_s'), 's', 0)} at "
+             f"{fmt(ts.get('sample_rate_hz'), 'Hz', 0)}, condition number "
+             f"{fmt(s.get('condition_number'), None, 1)} (from the logs)"),
+            ("Programme designed by the step", f"preset {prog['preset']}, "
+             f"{fmt(prog.get('duration_s'), 's', 0)}" if prog else "none (logs of another "
+             "excitation, analysed as recorded)"),
+            ("Torque constants", str(d.get("torque_constants_source", "–"))),
             ("Equations used", fmt(s.get("n_rows"))),
             ("Torque residual RMS", fmt(s.get("residual_rms_Nm"), "N·m", 3))]
     out.append(table(["", ""], rows, columns="(auto, 1fr)"))
