@@ -31,7 +31,7 @@ import pandas as pd
 
 from calibkit.errors import DataError
 
-__all__ = ["read_rtde_csv", "sniff_rtde", "rtde_joint_log", "rtde_wrench_log", "RTDE_FIELDS"]
+__all__ = ["read_rtde_csv", "sniff_rtde", "looks_rtde", "rtde_joint_log", "rtde_wrench_log", "RTDE_FIELDS"]
 
 RTDE_FIELDS = {"timestamp": "s", "actual_q": "rad", "actual_current": "A",
                "actual_current_as_torque": "N m", "ft_raw_wrench": "N, N m"}
@@ -51,6 +51,14 @@ def sniff_rtde(path) -> bool:
     head = _text(Path(path), 16384).splitlines()[:1]
     names = head[0].replace(",", " ").split() if head else []
     return "timestamp" in names and "actual_q_0" in names
+
+
+def looks_rtde(path) -> bool:
+    """True when the header names look like RTDE fields (``timestamp`` and some ``actual_*`` or
+    ``target_*``): the reader then says what is missing instead of another format's reader."""
+    head = _text(Path(path), 16384).splitlines()[:1]
+    names = head[0].replace(",", " ").split() if head else []
+    return "timestamp" in names and any(n.startswith(("actual_", "target_")) for n in names)
 
 
 def read_rtde_csv(path) -> pd.DataFrame:

@@ -62,7 +62,7 @@ def read_log(path, joint_names=None) -> pd.DataFrame:
                             f"robot has {list(joint_names)}.", where=str(path),
                             fix="Import the log into a cell of the same robot.")
         return df
-    if rtde.sniff_rtde(path):
+    if rtde.looks_rtde(path):
         return rtde.rtde_joint_log(rtde.read_rtde_csv(path), joint_names)
     return generic.read_joint_log_csv(path, joint_names)
 
@@ -76,7 +76,7 @@ def sniff_log(path) -> bool:
 def read_ft(path, joint_names=None) -> pd.DataFrame:
     """F/T samples from an RTDE recording (``ft_raw_wrench``) or a generic F/T CSV: ``t``,
     joints (rad) [or ``attrs['rotations']``], ``fx fy fz`` (N), ``tx ty tz`` (N·m)."""
-    if rtde.sniff_rtde(path):
+    if rtde.looks_rtde(path):
         return rtde.rtde_wrench_log(rtde.read_rtde_csv(path), joint_names)
     return generic.read_ft_log(path, joint_names)
 

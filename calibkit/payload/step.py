@@ -78,7 +78,11 @@ def declaration(cell, mass_kg=None, com_mm=None) -> dict:
     com_mm = over.get("declared_com_mm", com_mm)
     source = f"training scenario {cell.scenario}" if over else "notebook parameters"
     if mass_kg is None or com_mm is None:
-        d = cell.declared_tool(["mass_kg", "com_mm"])
+        try:
+            d = cell.declared_tool(["mass_kg", "com_mm"])
+        except CellError:  # nothing declared: show what declaring nothing (0 kg) costs
+            d = {"mass_kg": 0.0, "com_mm": [0.0, 0.0, 0.0],
+                 "source": "none in cell.yaml `tool:` (shown for 0 kg)"}
         mass_kg = d["mass_kg"] if mass_kg is None else mass_kg
         com_mm = d["com_mm"] if com_mm is None else com_mm
         source = d["source"]

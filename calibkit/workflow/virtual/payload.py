@@ -135,7 +135,7 @@ def write_sample(out_dir, seed: int = 7, rate_hz: float = 125.0) -> list[Path]:
             dst = out_dir / Path(n).name
             shutil.copyfile(cell.path / "raw" / n, dst)
             written.append(dst)
-        for f in ("excitation.csv", "excitation.script", "ft_poses.csv"):
+        for f in ("excitation.script", "ft_poses.csv"):  # excitation.csv: 200 kB, regenerated
             shutil.copyfile(cell.path / "steps" / STEP / f, out_dir / f)
             written.append(out_dir / f)
     return written
