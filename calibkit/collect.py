@@ -1,215 +1,201 @@
-"""The Collect step: measure a pose plan (virtual cell) or import a real cell's files, clean.
+"""The Collect step: plan the poses (with an accuracy forecast), export the plan for the robot,
+read what the cell measured from ``raw/03_collect/``, clean.
 
-Either way the data reach identification through the same path: the files are stored in the
-cell's ``raw/`` exactly as received (the virtual cell writes what a real cell exports), read back
-with :func:`calibkit.io.read_measurements`, and cleaned by :func:`calibkit.cleaning.clean`, whose
-exclusions (pose ids + reasons) are recorded in the step's result. Nothing downstream knows
-whether a tracker or the virtual cell produced them.
+Inputs (``docs/formats/03_collect.md``), each with a role ``train`` / ``validation`` (no role:
+``train``):
+
+* ``measurements`` — one file with joints and instrument readings: calibkit measurement CSV
+  (what the virtual cell exports), IPA laser-tracker series, FIGAROH mocap CSV;
+* ``joint_log`` + ``instrument`` — paired files: the robot's joint log and the instrument's
+  export, matched by pose index or time stamps (:mod:`calibkit.io.paired`);
+* ``generic`` + ``mapping`` — any CSV with a YAML column mapping
+  (:func:`calibkit.io.read_generic_csv`).
+
+Per role the most recently stored source is read. When no validation file is stored, calibkit
+holds out :data:`SPLIT_FRACTION` of the training file's poses itself (seed :data:`SPLIT_SEED`,
+recorded in the result), so validation poses are never used to fit. Cleaning
+(:func:`calibkit.cleaning.clean`) lists every excluded pose with its reason. Nothing here knows
+whether a tracker or the virtual cell wrote the files.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
+from calibkit import cell_config
+from calibkit import inputs as _inputs
 from calibkit.cleaning import clean
 from calibkit.errors import CellError, DataError
 from calibkit.io import read_measurements
+from calibkit.io.generic import load_table
+from calibkit.io.paired import (read_instrument_points, read_joint_log, read_paired,
+                                sniff_instrument, sniff_joint_log)
+from calibkit.io.readers import sniff_format
 
 STEP = "03_collect"
 ROLES = ("train", "validation")
+#: Share of the training poses held out for validation when no validation file is imported.
+SPLIT_FRACTION = 0.25
+#: Seed of that split (``numpy.random.default_rng``).
+SPLIT_SEED = 0
+PLAN_CSV = "plan.csv"
+PLAN_SCRIPT = "plan.script"
 
 
-def virtual_cell(cell, **kw):
-    """The virtual cell of a cell folder, as the earlier steps left it.
+def _describe(ms) -> str:
+    n = ms.n_poses
+    return f"{n} poses, {len(ms.joint_names)} joints"
 
-    Same seed → same true robot in every notebook; the scenario events recorded by the
-    mastering step (a motor replaced, a zero correction entered) are replayed
-    (:func:`calibkit.scenarios.open_virtual_cell`).
 
-    Parameters
-    ----------
-    cell : calibkit.cell.Cell
-        A cell created with ``--virtual``.
-    **kw
-        Passed to :class:`calibkit.sim.VirtualCell` (``payload_kg``, ``config``...).
+def _check_generic(path):
+    t = load_table(path, what="generic measurement CSV")
+    return t
+
+
+def _read_mapping(path) -> dict:
+    try:
+        m = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise DataError(f"The column mapping is not valid YAML ({e}).", where=str(path)) from None
+    if not isinstance(m, dict) or "joints" not in m or "points" not in m:
+        raise DataError("The column mapping needs `joints:` and `points:`.", where=str(path),
+                        fix="see docs/formats/03_collect.md#generic.")
+    return m
+
+
+_inputs.register(
+    _inputs.InputKind(STEP, "measurements", "Measurements (joints + instrument in one file)",
+                      read=lambda p: read_measurements(p)[1],
+                      sniff=lambda p: sniff_format(p) in ("calibkit", "ipa", "figaroh"),
+                      required=False, roles=ROLES, anchor="measurements", describe=_describe),
+    _inputs.InputKind(STEP, "joint_log", "Robot joint log (paired with an instrument export)",
+                      read=read_joint_log, sniff=sniff_joint_log, required=False, roles=ROLES,
+                      anchor="paired",
+                      describe=lambda d: f"{len(d['q'])} rows, {len(d['joint_names'])} joints"),
+    _inputs.InputKind(STEP, "instrument", "Instrument export (points, paired with a joint log)",
+                      read=read_instrument_points, sniff=sniff_instrument, required=False,
+                      roles=ROLES, anchor="paired",
+                      describe=lambda d: f"{len(d['points'])} points ({d['unit']})"),
+    _inputs.InputKind(STEP, "generic", "Generic measurement CSV (read with a column mapping)",
+                      read=_check_generic, sniff=None, required=False, roles=ROLES,
+                      anchor="generic", describe=lambda t: f"{len(t.df)} rows"),
+    _inputs.InputKind(STEP, "mapping", "Column mapping (YAML) of the generic CSV",
+                      read=_read_mapping, sniff=lambda p: Path(p).suffix in (".yaml", ".yml"),
+                      required=False, anchor="generic"),
+)
+
+
+# ---------------------------------------------------------------------------------- planning
+@dataclass
+class Planned:
+    """The pose plan of this step (or why there is none).
+
+    ``plan`` (:class:`calibkit.poses.PosePlan`), ``holdout`` (M, n) rad / m, ``instrument``
+    (:class:`calibkit.poses.TrackerSetup`); all None when the cell gives no rough instrument
+    position (the poses were then planned elsewhere), ``note`` says so.
     """
-    from calibkit.scenarios import open_virtual_cell
 
-    if cell.virtual_seed is None:
-        raise CellError("This is a real cell: there is no virtual cell to measure with.",
-                        where=f"cell {cell.path}", fix="Import the measurement files instead "
-                        "(calibkit.collect.import_files).")
-    return open_virtual_cell(cell, **kw)
+    plan: object = None
+    holdout: np.ndarray | None = None
+    instrument: object = None
+    note: str = ""
+
+    def summary(self):
+        if self.plan is None:
+            return pd.DataFrame({"plan": [self.note]})
+        return pd.Series(self.plan.summary(), dtype=object).to_frame("plan")
+
+    def _repr_html_(self):
+        return self.summary().to_html()
+
+    def scene(self, model):
+        """3D view of the planned (blue) and hold-out (grey) targets; None without a plan."""
+        if self.plan is None:
+            return None
+        from calibkit import viz
+
+        sc = viz.robot_scene(model, self.plan.q[0])
+        viz.add_points(sc, "plan_targets", planned_target_points(model, self.plan.q,
+                                                                  self.instrument))
+        viz.add_points(sc, "holdout_targets", planned_target_points(model, self.holdout,
+                                                                     self.instrument),
+                       color=0x999999)
+        return sc.show()
 
 
-def tracker_setup(cell, vcell=None, rng=None, tape_sigma_m: float = 0.03,
-                  offset_sigma_m: float = 0.003):
-    """What the engineer knows about the tracker before measuring: a rough setup for planning.
-
-    On a real cell, give :class:`calibkit.poses.TrackerSetup` the tape-measured tracker position
-    and the SMR nest's nominal position on the tool. On the virtual cell this plays the
-    engineer's tape measure: the true placement plus ``tape_sigma_m`` (tracker) and
-    ``offset_sigma_m`` (SMR on the tool) of random error — the planner never sees the truth
-    itself, and identification never uses this at all.
-
-    Returns
-    -------
-    calibkit.poses.TrackerSetup
-    """
+def instrument_setup(cell):
+    """The rough instrument set-up for planning (:class:`calibkit.poses.TrackerSetup`), or None
+    when a real cell's ``instruments.tracker`` gives no ``position_m`` / ``target_offset_m``."""
     from calibkit.poses import TrackerSetup
 
-    inst = cell.instruments.get("tracker", {})
-    mpe = dict(mpe_const=float(inst.get("mpe_um", 15.0)) * 1e-6,
-               mpe_per_m=float(inst.get("mpe_um_per_m", 6.0)) * 1e-6)
-    if cell.virtual_seed is None:
-        if "position_m" not in inst or "target_offset_m" not in inst:
-            raise CellError("The cell's tracker has no rough position / SMR offset for planning.",
-                            where=f"{cell.path / 'cell.yaml'} (instruments.tracker)",
-                            fix="Add position_m: [x, y, z] (tracker head in the robot base "
-                            "frame, tape measure) and target_offset_m: [x, y, z] (SMR on the "
-                            "tool) to instruments.tracker.")
-        return TrackerSetup(position=np.asarray(inst["position_m"], float),
-                            target_offset=np.asarray(inst["target_offset_m"], float),
-                            target_normal=np.asarray(inst.get("target_normal", [0, 0, 1]), float),
-                            **mpe)
-    vc = vcell if vcell is not None else virtual_cell(cell)
-    rng = np.random.default_rng(rng if rng is not None else cell.virtual_seed + 1000)
-    t2b, s2t = vc.tracker.tracker2base, vc.tracker.target2tool
-    return TrackerSetup(position=t2b[:3, 3] + rng.normal(0, tape_sigma_m, 3),
-                        target_offset=s2t[:3, 3] + rng.normal(0, offset_sigma_m, 3),
-                        target_normal=s2t[:3, 2], **mpe)
+    rough = cell_config.tracker_rough_setup(cell)
+    if rough is None:
+        return None
+    inst = (cell.config.get("instruments") or {}).get("tracker") or {}
+    mpe = dict(mpe_const=float(inst.get("mpe_um") or 15.0) * 1e-6,
+               mpe_per_m=float(inst.get("mpe_um_per_m") or 6.0) * 1e-6)
+    return TrackerSetup(position=np.asarray(rough["position_m"], float),
+                        target_offset=np.asarray(rough["target_offset_m"], float),
+                        target_normal=np.asarray(rough["target_normal"], float), **mpe)
 
 
-def measure_virtual(cell, plans: dict, *, warm_up_s: float = 2 * 3600.0, payload_kg: float = 0.0,
-                    progress: bool = False, vcell=None) -> dict:
-    """Run pose plans on the virtual cell and store what it exports in ``raw/``.
-
-    Parameters
-    ----------
-    cell : calibkit.cell.Cell
-    plans : dict role -> (N, n) array
-        Joint targets per role (``"train"``, ``"validation"``), rad / m.
-    warm_up_s : float
-        Warm-up before measuring (the field rule: warm up first), s.
-    payload_kg : float
-        Payload on the tool during the measurements.
-    vcell : calibkit.sim.VirtualCell, optional
-        Reuse a virtual cell (its clock and thermal state carry on).
-
-    Returns
-    -------
-    dict role -> raw file name in the cell
-    """
-    vc = vcell if vcell is not None else virtual_cell(cell, payload_kg=payload_kg)
-    if warm_up_s > 0:
-        vc.warm_up(warm_up_s)
-    names = {}
-    for role, q in plans.items():
-        df = vc.measure_poses(np.asarray(q, float), unidirectional=True, progress=progress)
-        name = f"collect_{role}_{_next_index(cell, role)}.csv"
-        tmp = cell.path / "raw" / f".{name}.export"
-        try:
-            vc.to_csv(df, tmp)
-            cell.store_raw(name, tmp.read_bytes(), source="virtual cell (laser tracker + "
-                           "robot joint log)")
-        finally:
-            tmp.unlink(missing_ok=True)
-        names[role] = name
-    return names
+def payload(cell) -> tuple[float, tuple]:
+    """The payload declared for the measurements: mass kg and centre of mass (m, tool frame),
+    from cell.yaml ``tool:`` (a virtual cell: its tool's data sheet); CellError when blank."""
+    try:
+        tool = cell.declared_tool(["mass_kg", "com_mm"])
+    except CellError:
+        cell_config.need(cell, "tool.mass_kg", STEP)
+        cell_config.need(cell, "tool.com_mm", STEP)
+        raise
+    return float(tool["mass_kg"]), tuple(float(c) / 1e3 for c in tool["com_mm"])
 
 
-def import_files(cell, files: dict) -> dict:
-    """Store a real cell's measurement files in ``raw/`` exactly as received.
+def plan(cell, level: str = "full+compliance", n_poses: int = 30, n_validation: int = 100,
+         smoke: bool = False, model=None) -> Planned:
+    """Plan the fitting poses (D-optimal, with forecast) and the hold-out poses, and write the
+    plan the robot runs: ``steps/03_collect/plan.csv`` (roles ``fit`` / ``holdout``) and
+    ``plan.script`` (URScript). No plan (and a note) without a rough instrument position."""
+    from calibkit import poses
 
-    Parameters
-    ----------
-    files : dict role -> path
-        e.g. ``{"train": "tracker_day1.csv", "validation": "tracker_day1_holdout.csv"}``.
-
-    Returns
-    -------
-    dict role -> raw file name in the cell
-    """
-    names = {}
-    for role, path in files.items():
-        path = Path(path)
-        if not path.is_file():
-            raise DataError("Measurement file not found.", where=str(path),
-                            fix="Give the path of the exported tracker/robot CSV.")
-        name = path.name
-        cell.store_raw(name, path, source=str(path))
-        names[role] = name
-    return names
-
-
-def _next_index(cell, role) -> int:
-    existing = [n for n in cell.raw_names() if n.startswith(f"collect_{role}_")]
-    return len(existing) + 1
-
-
-def load_sets(cell, raw_names: dict, model=None) -> tuple[dict, dict, dict]:
-    """Read stored raw files with the readers and clean them.
-
-    Returns
-    -------
-    raw : dict role -> MeasurementSet as read (nothing removed)
-    cleaned : dict role -> MeasurementSet
-    reports : dict role -> pandas.DataFrame (pose_id, reason, check) of excluded poses
-    """
     model = model if model is not None else cell.model()
-    raw, cleaned, reports = {}, {}, {}
-    for role, name in raw_names.items():
-        _, ms = read_measurements(cell.raw_path(name), joint_names=model.joint_names)
-        ms.source = name
-        raw[role] = ms
-        cleaned[role], reports[role] = clean(ms, model)
-    return raw, cleaned, reports
-
-
-def write_result(cell, raw_names: dict, cleaned: dict, reports: dict, plan: dict | None = None,
-                 forecast: dict | None = None, parameters: dict | None = None):
-    """Write ``steps/03_collect/result.json``: the sets, what cleaning excluded and why."""
-    summary = {}
-    data = {"raw": raw_names, "excluded": {}, "plan": plan or {}, "forecast": forecast or {}}
-    for role in raw_names:
-        summary[f"n_{role}"] = int(cleaned[role].n_poses)
-        summary[f"excluded_{role}"] = int(len(reports[role]))
-        data["excluded"][role] = reports[role].to_dict(orient="records")
-    if forecast and "rms_mm" in forecast:
-        summary["forecast_rms_mm"] = float(forecast["rms_mm"])
-    if forecast and "validation_rms_mm" in forecast:
-        summary["forecast_validation_rms_mm"] = float(forecast["validation_rms_mm"])
-    return cell.write_result(STEP, summary, data=data, inputs=list(raw_names.values()),
-                             parameters=parameters or {})
-
-
-def collected_sets(cell, model=None) -> dict:
-    """The cleaned training and validation sets of the Collect step (for Identify).
-
-    The raw files are read again through the readers and the recorded exclusions re-applied,
-    so the sets are exactly those the Collect step reported.
-    """
-    res = cell.require(STEP, for_step="04_identify")
-    model = model if model is not None else cell.model()
-    out = {}
-    for role, name in res.data["raw"].items():
-        _, ms = read_measurements(cell.raw_path(name), joint_names=model.joint_names)
-        ms.source = name
-        excluded = {int(r["pose_id"]) for r in res.data["excluded"].get(role, [])}
-        out[role] = ms.subset(~np.isin(ms.pose_ids, list(excluded)))
+    instrument = instrument_setup(cell)
+    if instrument is None:
+        return Planned(note="no plan: the cell gives no rough instrument position "
+                       "(instruments.tracker.position_m / target_offset_m in cell.yaml); the "
+                       "imported poses were planned elsewhere")
+    kg, com = payload(cell)
+    p = poses.plan_poses(model, instrument, level, n_poses=n_poses, payload_kg=kg,
+                         payload_com=com, n_candidates=1000 if smoke else 5000,
+                         rng=cell.virtual_seed or 0)
+    hold = poses.holdout_poses(model, instrument, p.q, n=40 if smoke else n_validation, rng=1,
+                               collision=p.collision)
+    out = Planned(p, hold, instrument)
+    write_plan(cell, out)
     return out
 
 
-def cleaning_table(reports: dict) -> pd.DataFrame:
-    """One table of every excluded pose with its role and reason (empty when none)."""
-    frames = [r.assign(role=role) for role, r in reports.items() if len(r)]
-    if not frames:
-        return pd.DataFrame(columns=["role", "pose_id", "reason", "check"])
-    return pd.concat(frames, ignore_index=True)[["role", "pose_id", "reason", "check"]]
+def write_plan(cell, planned: Planned) -> Path | None:
+    """``steps/03_collect/plan.csv`` (fit then hold-out poses) and ``plan.script``."""
+    if planned.plan is None:
+        return None
+    from calibkit.poses.plan_csv import write_plan_csv
 
+    p = planned.plan
+    d = cell.step_dir(STEP)
+    d.mkdir(parents=True, exist_ok=True)
+    q = np.vstack([p.q, planned.holdout])
+    roles = ["fit"] * len(p.q) + ["holdout"] * len(planned.holdout)
+    write_plan_csv(d / PLAN_CSV, q, p.joint_names, role=roles,
+                   meta={"robot": p.design.model.name, "level": p.level,
+                         "approach_offset": p.approach_offset, "settle_s": p.settle_s})
+    (d / PLAN_SCRIPT).write_text(p.to_urscript(), encoding="utf-8")
+    return d / PLAN_CSV
 
 
 def planned_target_points(model, q, instrument) -> np.ndarray:
@@ -219,14 +205,177 @@ def planned_target_points(model, q, instrument) -> np.ndarray:
     return np.einsum("nij,j->ni", T[:, :3, :3], off) + T[:, :3, 3]
 
 
-def acceptance_facts(cell, model, cleaned: dict, plan=None, holdout=None,
-                     instrument=None) -> tuple[dict, dict]:
+# ------------------------------------------------------------------------------------ reading
+def _role_of(cell, name) -> str:
+    return cell.raw_info(name).get("role") or "train"
+
+
+def sources(cell) -> dict:
+    """Role -> ``{"kind", "files"}``: the most recently stored source of each role."""
+    out = {}
+    for name in _inputs.inputs(cell, STEP):  # oldest first: later ones win
+        info = cell.raw_info(name)
+        k, role = info.get("kind"), _role_of(cell, name)
+        if k in ("measurements", "generic"):
+            out[role] = {"kind": k, "files": [name]}
+        elif k in ("joint_log", "instrument"):
+            cur = out.get(role)
+            pair = dict(cur["pair"]) if cur and cur["kind"] == "paired" else {}
+            pair[k] = name
+            out[role] = {"kind": "paired", "pair": pair,
+                         "files": [pair[x] for x in ("joint_log", "instrument") if x in pair]}
+    for role, s in out.items():
+        if s["kind"] == "paired" and len(s["pair"]) < 2:
+            have = next(iter(s["pair"]))
+            other = "instrument" if have == "joint_log" else "joint_log"
+            raise CellError(f"{STEP}: the {role} {have.replace('_', ' ')} has no {other} file "
+                            "to pair with.", where=f"raw/{STEP}/{other}/",
+                            fix=f"import it: " + _inputs.import_hint(cell, STEP,
+                                                                    _inputs.kind(STEP, other))
+                            + f" with --role {role}.")
+    if "train" not in out:
+        raise CellError(f"{STEP} needs a training measurement file: none in raw/{STEP}/.",
+                        where=str(cell.path), fix="import one: " + _inputs.import_hint(cell, STEP))
+    return out
+
+
+def _read_source(cell, src: dict, model):
+    if src["kind"] == "paired":
+        ms = read_paired(cell.raw_path(src["pair"]["joint_log"]),
+                         cell.raw_path(src["pair"]["instrument"]), joint_names=model.joint_names)
+    elif src["kind"] == "generic":
+        maps = _inputs.inputs(cell, STEP, "mapping")
+        if not maps:
+            raise CellError(f"{STEP}: the generic CSV needs its column mapping.",
+                            where=f"raw/{STEP}/mapping/", fix="import the YAML mapping: "
+                            + _inputs.import_hint(cell, STEP, _inputs.kind(STEP, "mapping")))
+        _, ms = read_measurements(cell.raw_path(src["files"][0]),
+                                  mapping=_read_mapping(cell.raw_path(maps[-1])))
+    else:
+        _, ms = read_measurements(cell.raw_path(src["files"][0]), joint_names=model.joint_names)
+    ms.source = " + ".join(src["files"])
+    if list(ms.joint_names) != list(model.joint_names):
+        raise DataError(f"The file's joints {ms.joint_names} are not the model's "
+                        f"{list(model.joint_names)}.", where=ms.source,
+                        fix="export the model's joints, in any order, named as in the model.")
+    return ms
+
+
+def split_ids(pose_ids, fraction: float = SPLIT_FRACTION, seed: int = SPLIT_SEED) -> np.ndarray:
+    """The pose ids held out for validation: a seeded random ``fraction`` of them (sorted)."""
+    ids = np.asarray(pose_ids)
+    n = int(round(fraction * len(ids)))
+    pick = np.random.default_rng(seed).permutation(len(ids))[:n]
+    return np.sort(ids[pick])
+
+
+@dataclass
+class Loaded:
+    """What the step read: per role the set as read, cleaned, the exclusion report; the sources
+    and the hold-out split (None when a validation file was imported)."""
+
+    raw: dict
+    cleaned: dict
+    reports: dict
+    sources: dict
+    split: dict | None
+
+
+def load_sets(cell, model=None) -> Loaded:
+    """Read the stored files of ``raw/03_collect/`` through the readers and clean them."""
+    model = model if model is not None else cell.model()
+    srcs = sources(cell)
+    raw = {role: _read_source(cell, s, model) for role, s in srcs.items() if role in ROLES}
+    split = None
+    if "validation" not in raw:
+        ms = raw["train"]
+        val = split_ids(ms.pose_ids)
+        split = {"fraction": SPLIT_FRACTION, "seed": SPLIT_SEED,
+                 "validation_pose_ids": val.tolist(), "from": "train"}
+        is_val = np.isin(ms.pose_ids, val)
+        raw = {"train": ms.subset(~is_val), "validation": ms.subset(is_val)}
+    cleaned, reports = {}, {}
+    for role, ms in raw.items():
+        cleaned[role], reports[role] = clean(ms, model)
+    return Loaded(raw, cleaned, reports, srcs, split)
+
+
+def cleaning_table(loaded) -> pd.DataFrame:
+    """One table of every excluded pose with its role and reason (empty when none)."""
+    reports = loaded.reports if isinstance(loaded, Loaded) else loaded
+    frames = [r.assign(role=role) for role, r in reports.items() if len(r)]
+    if not frames:
+        return pd.DataFrame(columns=["role", "pose_id", "reason", "check"])
+    return pd.concat(frames, ignore_index=True)[["role", "pose_id", "reason", "check"]]
+
+
+def write_result(cell, loaded: Loaded, planned: Planned | None = None,
+                 level: str = "full+compliance"):
+    """Write ``steps/03_collect/result.json``: the sources, the split, what cleaning excluded
+    and why, the plan and its forecast, the payload declared for the measurements."""
+    rec = result_record(cell, loaded, planned, level)
+    files = sorted({f for s in loaded.sources.values() for f in s["files"]})
+    return cell.write_result(STEP, rec["summary"], data=rec["data"], inputs=files,
+                             parameters=rec["parameters"])
+
+
+def result_record(cell, loaded: Loaded, planned: Planned | None, level: str) -> dict:
+    """Summary, data and parameters :func:`write_result` records."""
+    plan_ = planned.plan if planned is not None else None
+    kg, com = payload(cell)
+    summary, excluded = {}, {}
+    for role in loaded.cleaned:
+        summary[f"n_{role}"] = int(loaded.cleaned[role].n_poses)
+        summary[f"excluded_{role}"] = int(len(loaded.reports[role]))
+        excluded[role] = loaded.reports[role].to_dict(orient="records")
+    summary["validation_source"] = "held out by calibkit" if loaded.split else "file"
+    forecast = {}
+    if plan_ is not None:
+        forecast = {"rms_mm": plan_.forecast.rms_mm, "p95_mm": plan_.forecast.p95_mm,
+                    "validation_rms_mm": plan_.forecast.validation_rms_mm}
+        summary["forecast_rms_mm"] = float(forecast["rms_mm"])
+        summary["forecast_validation_rms_mm"] = float(forecast["validation_rms_mm"])
+    srcs = {role: {**s, "role": role} for role, s in loaded.sources.items()}
+    if loaded.split:
+        srcs["validation"] = {**loaded.sources["train"], "role": "validation",
+                              "pose_ids": loaded.split["validation_pose_ids"]}
+    data = {"raw": {role: " + ".join(s["files"]) for role, s in srcs.items()},
+            "sources": srcs, "split": loaded.split, "excluded": excluded,
+            "plan": plan_.summary() if plan_ is not None else {}, "forecast": forecast}
+    params = {"level": level, "payload_kg": kg, "payload_com": list(com),
+              "imported": plan_ is None,
+              "n_poses": len(plan_.q) if plan_ is not None else
+              int(sum(ms.n_poses for ms in loaded.cleaned.values()))}
+    return {"summary": summary, "data": data, "parameters": params}
+
+
+def collected_sets(cell, model=None) -> dict:
+    """The cleaned training and validation sets of the Collect step (for Identify).
+
+    The raw files are read again through the readers, the recorded split and exclusions
+    re-applied, so the sets are exactly those the Collect step reported.
+    """
+    res = cell.require(STEP, for_step="04_identify")
+    model = model if model is not None else cell.model()
+    split = res.data.get("split")
+    out = {}
+    for role, src in res.data["sources"].items():
+        ms = _read_source(cell, src, model)
+        if split:
+            is_val = np.isin(ms.pose_ids, split["validation_pose_ids"])
+            ms = ms.subset(is_val if role == "validation" else ~is_val)
+        excluded = {int(r["pose_id"]) for r in res.data["excluded"].get(role, [])}
+        out[role] = ms.subset(~np.isin(ms.pose_ids, list(excluded)))
+    return out
+
+
+def acceptance_facts(cell, model, loaded: Loaded, planned: Planned | None = None
+                     ) -> tuple[dict, dict]:
     """What the Collect checklist and its Accept need: the facts and the step's verdicts.
 
-    With a plan (calibkit planned the poses): the largest tracker-to-target distance of the
-    planned and hold-out targets, and the forecast's verdict against the accuracy goal. With
-    imported files only (poses planned elsewhere): the largest distance actually measured
-    (the points are in the instrument frame, so it is their norm), and no forecast verdict.
+    With a plan: the largest tracker-to-target distance of the planned and hold-out targets,
+    and the forecast's verdict against the accuracy goal. Without (poses planned elsewhere):
+    the largest distance measured (the points are in the instrument frame: their norm).
 
     Returns
     -------
@@ -234,23 +383,13 @@ def acceptance_facts(cell, model, cleaned: dict, plan=None, holdout=None,
         ``range_m`` for :func:`calibkit.ui.checklist`'s instrument check.
     verdicts : dict name -> bool
     """
-    goal = cell.tolerances["accuracy_goal_mm"]
-    if plan is None:
-        r = max(float(np.linalg.norm(ms.points, axis=-1).max()) for ms in cleaned.values())
+    if planned is None or planned.plan is None:
+        r = max(float(np.nanmax(np.linalg.norm(ms.points, axis=-1)))
+                for ms in loaded.cleaned.values() if ms.n_poses)
         return {"range_m": r}, {}
-    targets = planned_target_points(model, np.vstack([plan.q, holdout]), instrument)
-    r = float(np.linalg.norm(targets - instrument.position, axis=1).max())
+    goal = cell_config.accuracy_goal_mm(cell)
+    p, inst = planned.plan, planned.instrument
+    targets = planned_target_points(model, np.vstack([p.q, planned.holdout]), inst)
+    r = float(np.linalg.norm(targets - inst.position, axis=1).max())
     return {"range_m": r}, {f"forecast hold-out RMS ≤ accuracy goal ({goal} mm)":
-                            plan.forecast.validation_rms_mm <= goal}
-
-
-def result_record(plan=None, *, level: str, payload_kg: float, payload_com, n_imported=None):
-    """The plan, forecast and parameters :func:`write_result` records (plan may be None)."""
-    params = {"level": level, "payload_kg": payload_kg, "payload_com": list(payload_com)}
-    if plan is None:
-        return {"plan": None, "forecast": None,
-                "parameters": {**params, "imported": True, "n_poses": n_imported}}
-    return {"plan": plan.summary(),
-            "forecast": {"rms_mm": plan.forecast.rms_mm, "p95_mm": plan.forecast.p95_mm,
-                         "validation_rms_mm": plan.forecast.validation_rms_mm},
-            "parameters": {**params, "n_poses": len(plan.q)}}
+                            p.forecast.validation_rms_mm <= goal}

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from calibkit.cell_config import accuracy_goal_mm
 from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 from calibkit.identify.choice import choose_level, describe_choice
@@ -124,7 +125,7 @@ def write(cell, run_out: dict) -> Path:
         files["corrections"] = MODEL_CORRECTIONS
     val = rep["sets"].get("validation", {})
     nominal_val = rep["nominal_sets"].get("validation", {})
-    goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
+    goal = accuracy_goal_mm(cell)
     forecast = cell.read_result("03_collect").summary.get("forecast_validation_rms_mm")
     summary = {
         "level": lv, "n_params": len(res.estimated), "condition_number": res.condition_number,

@@ -59,9 +59,10 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
     cell : calibkit.cell.Cell
     step : str
         The step (folder or short name).
-    files : path, list of paths, or dict kind -> path(s), optional
+    files : path, list of paths, or dict kind -> path(s) or role -> path(s), optional
         A real cell's exported files to import (checked by the step's readers first). A dict
-        names each file's kind; otherwise kinds are detected from the files' headers.
+        names each file's kind (or its role, e.g. ``{"train": ..., "validation": ...}``);
+        otherwise kinds are detected from the files' headers.
     kind, role : str, optional
         Kind / role of every file in ``files`` (when not a dict).
     measure : bool, optional
@@ -85,14 +86,16 @@ def acquire(cell, step: str, files: Iterable | Mapping | str | None = None,
     if files is not None:
         items = []
         if isinstance(files, Mapping):
-            for k, v in files.items():
+            kind_names = {k.name for k in _inputs.kinds(step)}
+            for k, v in files.items():  # keys: kinds, or roles (then the kind is detected)
+                kk, rr = (k, role) if k in kind_names else (kind, k)
                 for p in ([v] if isinstance(v, (str, Path)) else list(v)):
-                    items.append((k, p))
+                    items.append((kk, rr, p))
         else:
             for p in ([files] if isinstance(files, (str, Path)) else list(files)):
-                items.append((kind, p))
-        for k, p in items:
-            name, _ = _inputs.import_file(cell, step, p, kind_name=k, role=role)
+                items.append((kind, role, p))
+        for k, r, p in items:
+            name, _ = _inputs.import_file(cell, step, p, kind_name=k, role=r)
             new.append(name)
     if measure is None:
         measure = files is None and cell.virtual_seed is not None and (bool(
