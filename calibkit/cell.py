@@ -296,7 +296,8 @@ class Cell:
     def create(cls, path: str | os.PathLike, robot: str | None = None, model_file=None,
                base_frame: str | None = None, tool_frame: str | None = None,
                joints: Iterable[str] | None = None, virtual_seed: int | None = None,
-               name: str | None = None, overwrite: bool = False) -> Cell:
+               name: str | None = None, overwrite: bool = False,
+               settings: Mapping | None = None) -> Cell:
         """Create a new cell folder.
 
         Parameters
@@ -318,6 +319,10 @@ class Cell:
         overwrite : bool
             Replace an existing *cell* folder (everything in it). A non-empty folder that is not
             a cell is never touched.
+        settings : dict, optional
+            A real cell's own settings (:func:`calibkit.cell_config.real_cell_sections`
+            keywords: ``goal_mm``, ``instrument``, ``payload_kg`` ...); those not given are
+            written as blanks (``null``). A virtual cell keeps the demo's defaults.
         """
         path = Path(path)
         if (robot is None) == (model_file is None):
@@ -360,11 +365,20 @@ class Cell:
             "instruments": json.loads(json.dumps(DEFAULT_INSTRUMENTS)),
             "tolerances": dict(DEFAULT_TOLERANCES),
         }
+        text = None
+        if virtual_seed is None:  # a real cell: its own settings, blanks where not given
+            from calibkit.cell_config import annotate_yaml, real_cell_sections
+
+            sec = real_cell_sections(**(settings or {}))
+            config["tolerances"]["accuracy_goal_mm"] = sec.pop("goal")
+            config.update(sec)
+            text = annotate_yaml(yaml.safe_dump(config, sort_keys=False))
         for sub in ("config", "raw", "steps"):
             (path / sub).mkdir(parents=True, exist_ok=True)
         if model_file is not None:
             atomic_write_bytes(path / source, model_file.read_bytes())
-        atomic_write_bytes(path / "cell.yaml", yaml.safe_dump(config, sort_keys=False).encode())
+        atomic_write_bytes(path / "cell.yaml",
+                           (text or yaml.safe_dump(config, sort_keys=False)).encode())
         return cls(path, config)
 
     @classmethod
@@ -421,6 +435,27 @@ class Cell:
     def instruments(self) -> dict:
         return self.config.get("instruments") or {}
 
+    @property
+    def site(self) -> dict:
+        """``customer``, ``robot_serial``, ``operator`` (None where blank)."""
+        from calibkit.cell_config import site
+
+        return site(self)
+
+    @property
+    def board(self) -> dict | None:
+        """The hand-eye ChArUco board spec (squares, mm, dictionary), or None."""
+        from calibkit.cell_config import board
+
+        return board(self)
+
+    @property
+    def accuracy_goal_mm(self) -> float:
+        """The accuracy goal, mm; CellError naming ``--goal-mm`` when blank."""
+        from calibkit.cell_config import accuracy_goal_mm
+
+        return accuracy_goal_mm(self)
+
     def declared_tool(self, keys: Iterable[str] | None = None) -> dict:
         """What is declared for the mounted tool: the TCP of its drawing and the payload the
         controller has been given.
@@ -441,7 +476,7 @@ class Cell:
             The declarations (mm, deg, kg), plus ``source``.
         """
         keys = list(keys) if keys is not None else TOOL_KEYS
-        given = dict(self.config.get("tool") or {})
+        given = {k: v for k, v in (self.config.get("tool") or {}).items() if v is not None}
         out = {}
         if self.virtual_seed is not None:
             from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
@@ -454,7 +489,8 @@ class Cell:
         if missing:
             raise CellError(f"cell.yaml declares no {', '.join(missing)} for the tool.",
                             where=str(self.path / "cell.yaml"),
-                            fix="add the controller's current declaration, e.g. `tool: "
+                            fix="`calibkit new ... --payload-kg --payload-com-mm --tcp-mm "
+                                "--tcp-rpy-deg`, or add the controller's declaration, e.g. `tool: "
                                 "{tcp_xyz_mm: [0, 0, 150], tcp_rpy_deg: [0, 0, 0], mass_kg: 2.5, "
                                 "com_mm: [0, 0, 60]}`, or give the notebook parameter.")
         return out

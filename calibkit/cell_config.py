@@ -106,11 +106,14 @@ def annotate_yaml(text: str) -> str:
     """cell.yaml text with a comment above each section and ``# blank`` after each null."""
     out = ["# calibkit cell: every key is documented in docs/cell_yaml.md;",
            "# null = not given yet (the step that needs it says so)."]
+    section = None
     for ln in text.splitlines():
+        if not ln.startswith(" "):
+            section = ln if ln in _COMMENTS else None
         if ln in _COMMENTS:
             out.append(f"# {_COMMENTS[ln]}")
-        out.append(ln + ("  # blank: set it before the step that needs it"
-                         if ln.rstrip().endswith(": null") and ln.startswith(" ") else ""))
+        blank = section and ln.rstrip().endswith(": null") and ln.startswith(" ")
+        out.append(ln + ("  # blank: set it before the step that needs it" if blank else ""))
     return "\n".join(out) + "\n"
 
 

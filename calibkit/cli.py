@@ -12,7 +12,7 @@
     calibkit report CELL [--out FILE] [--date YYYY-MM-DD]
     calibkit demo [--out DIR] [--smoke]
     calibkit new CELL --robot ur10e --scenario NAME      (a training cell with a deliberate fault)
-    calibkit sample-data [--out sample_data] [--seed 7]
+    calibkit sample-data [--out sample_data/03_collect] [--seed 7]
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
@@ -88,6 +88,55 @@ def _configure_new(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="training scenario with a deliberate fault (implies "
                    "--virtual); see docs/training.md")
     p.add_argument("--force", action="store_true", help="replace an existing cell at CELL")
+    g = p.add_argument_group("a real cell's own settings (docs/cell_yaml.md; not given: blank)")
+    g.add_argument("--goal-mm", type=float, help="accuracy goal: mean error on hold-out poses, mm")
+    g.add_argument("--instrument", help="laser_tracker | mocap | camera | probe | cmm | other")
+    g.add_argument("--instrument-mpe-um", type=float, help="instrument MPE, constant term, µm")
+    g.add_argument("--instrument-mpe-um-per-m", type=float, help="instrument MPE per metre, µm/m")
+    g.add_argument("--payload-kg", type=float, help="payload the controller declares, kg")
+    g.add_argument("--payload-com-mm", metavar="X,Y,Z", help="its centre of mass, tool frame, mm")
+    g.add_argument("--tcp-mm", metavar="X,Y,Z", help="declared TCP in the flange frame, mm")
+    g.add_argument("--tcp-rpy-deg", metavar="R,P,Y", help="declared TCP orientation, deg")
+    g.add_argument("--board", help="hand-eye ChArUco board: SXxSY,SQUARE_MM,MARKER_MM,DICT "
+                   "(e.g. 5x7,30,22,DICT_5X5_100)")
+    g.add_argument("--customer", help="customer (report)")
+    g.add_argument("--serial", help="robot serial number (report)")
+    g.add_argument("--operator", help="commissioning engineer (report)")
+
+
+def _settings(args) -> dict:
+    from calibkit.cell_config import parse_board, parse_xyz
+
+    xyz = {k: parse_xyz(getattr(args, k), "--" + k.replace("_", "-")) if getattr(args, k)
+           else None for k in ("payload_com_mm", "tcp_mm", "tcp_rpy_deg")}
+    if args.tcp_mm and not args.tcp_rpy_deg:
+        xyz["tcp_rpy_deg"] = [0.0, 0.0, 0.0]
+    return {"goal_mm": args.goal_mm, "instrument": args.instrument,
+            "mpe_um": args.instrument_mpe_um, "mpe_um_per_m": args.instrument_mpe_um_per_m,
+            "payload_kg": args.payload_kg, **xyz,
+            "board": (parse_board(args.board), args.board)[1] if args.board else None,
+            "customer": args.customer, "serial": args.serial, "operator": args.operator}
+
+
+def _tool_frame_candidates(urdf) -> list[str]:
+    """Leaf links of a URDF (links no joint starts from): the usual tool frames."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError):
+        return []
+    up = {j.find("child").get("link"): j.find("parent").get("link") for j in root.iter("joint")
+          if j.find("parent") is not None and j.find("child") is not None}
+
+    def depth(link):
+        d = 0
+        while link in up and d < 1000:
+            link, d = up[link], d + 1
+        return d
+
+    leaves = [ln.get("name") for ln in root.iter("link") if ln.get("name") not in up.values()]
+    return sorted(leaves, key=depth, reverse=True)  # the ends of the longest chains first
 
 
 @subcommand("new", "create a cell folder", _configure_new)
@@ -108,11 +157,22 @@ def _new(args: argparse.Namespace) -> int:
         from calibkit.kinematics import load_model
 
         # catch a bad model file or frame name now, before anything is written
-        load_model(source, base_frame=args.base_frame, tool_frame=args.tool_frame, joints=joints)
+        try:
+            load_model(source, base_frame=args.base_frame, tool_frame=args.tool_frame,
+                       joints=joints)
+        except CalibkitError as e:
+            if not (args.urdf and not args.tool_frame):
+                raise
+            cands = _tool_frame_candidates(args.urdf)
+            raise CalibkitError(f"Which frame is the tool? The URDF's default end ({e.what}) "
+                                "does not work.", where=args.urdf,
+                                fix="give --tool-frame, one of: " + ", ".join(cands[:30])
+                                + ("" if len(cands) <= 30 else ", …")) from None
     cell = Cell.create(args.cell, robot=args.robot, model_file=args.urdf or args.mdh,
                        base_frame=args.base_frame, tool_frame=args.tool_frame, joints=joints,
                        virtual_seed=(args.seed or 0) if virtual else None,
-                       name=args.name, overwrite=args.force)
+                       name=args.name, overwrite=args.force,
+                       settings=None if virtual else _settings(args))
     if args.scenario:
         from calibkit.scenarios import apply_scenario
 
@@ -344,7 +404,7 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _configure_sample(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="sample_data", help="output folder")
+    p.add_argument("--out", default="sample_data/03_collect", help="output folder")
     p.add_argument("--seed", type=int, default=7, help="virtual cell seed")
 
 

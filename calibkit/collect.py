@@ -136,9 +136,8 @@ def instrument_setup(cell):
     rough = cell_config.tracker_rough_setup(cell)
     if rough is None:
         return None
-    inst = (cell.config.get("instruments") or {}).get("tracker") or {}
-    mpe = dict(mpe_const=float(inst.get("mpe_um") or 15.0) * 1e-6,
-               mpe_per_m=float(inst.get("mpe_um_per_m") or 6.0) * 1e-6)
+    inst = cell_config.instrument(cell, STEP)
+    mpe = dict(mpe_const=float(inst["mpe_um"]) * 1e-6, mpe_per_m=float(inst["mpe_um_per_m"]) * 1e-6)
     return TrackerSetup(position=np.asarray(rough["position_m"], float),
                         target_offset=np.asarray(rough["target_offset_m"], float),
                         target_normal=np.asarray(rough["target_normal"], float), **mpe)

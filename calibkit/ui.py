@@ -110,11 +110,13 @@ def instrument_accuracy_ratio(cell, range_m: float | None = None) -> tuple[float
     rms_mm : float
         The instrument's RMS 3-D error at that range, mm.
     """
-    inst = (cell.instruments or {}).get("tracker", {})
+    from calibkit.cell_config import instrument
+
+    inst = instrument(cell)
     r = float(range_m if range_m is not None else inst.get("range_m", DEFAULT_TRACKER_RANGE_M))
-    mpe_um = float(inst.get("mpe_um", 15.0)) + float(inst.get("mpe_um_per_m", 6.0)) * r
+    mpe_um = float(inst["mpe_um"]) + float(inst["mpe_um_per_m"]) * r
     rms_mm = mpe_um / 2.0 / 1e3
-    goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
+    goal = cell.accuracy_goal_mm
     return goal / rms_mm, rms_mm
 
 
@@ -123,7 +125,7 @@ def _auto_instrument(cell, facts):
     where = (f"at {facts['range_m']:.2f} m" if facts.get("range_m") is not None
              else "at the typical range")
     return (ratio >= INSTRUMENT_RATIO_MIN,
-            f"goal {cell.tolerances.get('accuracy_goal_mm', 0.2)} mm / tracker RMS {rms * 1e3:.0f} µm "
+            f"goal {cell.accuracy_goal_mm} mm / instrument RMS {rms * 1e3:.0f} µm "
             f"{where} = {ratio:.1f}× (need ≥ {INSTRUMENT_RATIO_MIN:.0f}×)")
 
 
@@ -291,7 +293,7 @@ def identify_verdicts(cell, run: Mapping) -> dict[str, bool]:
     rep = run["reports"][run["chosen"]]
     val = rep["sets"].get("validation", {})
     nom = rep["nominal_sets"].get("validation", {})
-    goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
+    goal = cell.accuracy_goal_mm
     mean = val.get("mean_mm", math.inf)
     out = {f"hold-out mean error ≤ accuracy goal ({goal} mm)": bool(mean <= goal),
            "calibrated better than nominal on the hold-out poses":

@@ -125,7 +125,7 @@ def test_new_with_training_scenario(tmp_path, capsys):
     assert not (tmp_path / "u").exists()
 
 
-SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "03_collect"
 
 
 def test_identify_on_the_sample_data_matches_the_api(tmp_path, capsys):

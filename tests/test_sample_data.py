@@ -12,7 +12,7 @@ from calibkit.identify import identify
 from calibkit.io import read_measurements
 from calibkit.sample import SAMPLE_FILES, SESSION, main, write_sample_data
 
-SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "03_collect"
 
 
 def sha(p):
