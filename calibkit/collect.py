@@ -229,7 +229,7 @@ def sources(cell) -> dict:
             other = "instrument" if have == "joint_log" else "joint_log"
             raise CellError(f"{STEP}: the {role} {have.replace('_', ' ')} has no {other} file "
                             "to pair with.", where=f"raw/{STEP}/{other}/",
-                            fix=f"import it: " + _inputs.import_hint(cell, STEP,
+                            fix="import it: " + _inputs.import_hint(cell, STEP,
                                                                     _inputs.kind(STEP, other))
                             + f" with --role {role}.")
     if "train" not in out:

@@ -61,6 +61,8 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     payload_com = tuple(declared.get("payload_com", [v * 1e-3 for v in tool.get("com_mm")]
                                      if tool.get("com_mm") else (0.0, 0.0, 0.0)))
     sets = collected_sets(cell, model)
+    if model.link_inertials is None:  # no link masses: no gravity torques, no compliance level
+        levels = [lv for lv in levels if lv != "full+compliance"] or list(levels)
     train, val = sets["train"], sets.get("validation")
     evals = {"validation": val} if val is not None else {}
     results, reports, cv, rows = {}, {}, {}, []
@@ -246,7 +248,8 @@ def parameter_table(res) -> pd.DataFrame:
             rows.append({"parameter": f"{j}.compliance", "nominal": 0.0, "identified": c,
                          "change": c * 1e6, "std": res.std.get(f"{j}.compliance", np.nan) * 1e6,
                          "unit": "µrad/(N·m)"})
-    return pd.DataFrame(rows).set_index("parameter")
+    return pd.DataFrame(rows, columns=["parameter", "nominal", "identified", "change", "std",
+                                       "unit"]).set_index("parameter")
 
 
 def _validation_errors(run_out, level):

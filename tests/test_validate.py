@@ -327,13 +327,14 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
         execute_notebook(nb, tmp_path / "08_no04.ipynb", env=env)
     assert not cell.has_result("08_validate")
 
-    vc = collect.virtual_cell(cell)
+    from calibkit.workflow.virtual import collect as virtual_collect
+
+    vc = virtual_collect.virtual_cell(cell)
     rng = np.random.default_rng(3)
-    names = collect.measure_virtual(cell, {"train": vc.random_reachable_poses(30, rng=rng),
-                                           "validation": vc.random_reachable_poses(15, rng=rng)},
-                                    vcell=vc)
-    _, cleaned, reports = collect.load_sets(cell, names)
-    collect.write_result(cell, names, cleaned, reports, parameters={"payload_kg": 0.0})
+    virtual_collect.measure(cell, {"train": vc.random_reachable_poses(30, rng=rng),
+                                   "validation": vc.random_reachable_poses(15, rng=rng)},
+                            vcell=vc)
+    collect.write_result(cell, collect.load_sets(cell))
     out = identify_step.run(cell, levels=("full",))
     res = out["results"]["full"]
     bad = res.model.nominal_params.copy()

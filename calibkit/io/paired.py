@@ -76,6 +76,13 @@ def _find(cols, names) -> str | None:
 def _pose_index(values, where: str, col: str) -> np.ndarray:
     out = []
     for k, v in enumerate(values):
+        try:
+            f = float(v)
+            if f == int(f) and f >= 0:
+                out.append(int(f))
+                continue
+        except (TypeError, ValueError):
+            pass
         m = re.search(r"(\d+)\s*$", str(v).strip())
         if not m:
             raise DataError(f"Pose label {v!r} has no pose number.", where=f"{where}, row {k}, "
