@@ -61,8 +61,6 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     payload_com = tuple(declared.get("payload_com", [v * 1e-3 for v in tool.get("com_mm")]
                                      if tool.get("com_mm") else (0.0, 0.0, 0.0)))
     sets = collected_sets(cell, model)
-    if model.link_inertials is None:  # no link masses: no gravity torques, no compliance level
-        levels = [lv for lv in levels if lv != "full+compliance"] or list(levels)
     train, val = sets["train"], sets.get("validation")
     evals = {"validation": val} if val is not None else {}
     results, reports, cv, rows = {}, {}, {}, []

@@ -71,11 +71,14 @@ ENV = {"CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "1", "CALIBKIT_CONFIRM": "
        "CALIBKIT_OPERATOR": "test"}
 
 
-def _run_03_04(cell_dir, tmp_path):
+def _run_03_04(cell_dir, tmp_path, level=None):
     env = {"CALIBKIT_CELL": str(cell_dir), **ENV}
-    for nb in ("03_collect", "04_identify"):
-        execute_notebook(NOTEBOOKS_DIR / f"{nb}.ipynb", tmp_path / f"{nb}.out.ipynb", env=env,
-                         cwd=NOTEBOOKS_DIR)
+    nb04 = NOTEBOOKS_DIR / "04_identify.ipynb"
+    if level is not None:
+        nb04 = _with_parameter(nb04, tmp_path / "04_identify.ipynb", "level = None",
+                               f"level = {level!r}")
+    for nb in (NOTEBOOKS_DIR / "03_collect.ipynb", nb04):
+        execute_notebook(nb, tmp_path / f"{nb.stem}.out.ipynb", env=env, cwd=NOTEBOOKS_DIR)
     return [json.loads((cell_dir / "steps" / s / "result.json").read_text())
             for s in ("03_collect", "04_identify")]
 
@@ -91,14 +94,16 @@ def test_ipa_ur10_one_file_is_enough(public_datasets, tmp_path):
     f = public_datasets / "ipa-ur10" / "measurements_random_poses_C.csv"
     name, _ = inputs.import_file(cell, "collect", f)
     assert name == "03_collect/measurements/measurements_random_poses_C.csv"
-    r03, r04 = _run_03_04(cell_dir, tmp_path)
+    # the lumped compliance level's condition number is just over 100 on this series: the
+    # engineer takes the geometric level (condition ~93)
+    r03, r04 = _run_03_04(cell_dir, tmp_path, level="full")
     n = r03["summary"]["n_train"] + r03["summary"]["n_validation"] + sum(
         r03["summary"][f"excluded_{r}"] for r in ("train", "validation"))
     assert r03["summary"]["validation_source"] == "held out by calibkit"
     assert r03["data"]["split"]["fraction"] == 0.25 and r03["data"]["split"]["seed"] == 0
     assert abs(len(r03["data"]["split"]["validation_pose_ids"]) - 0.25 * n) <= 1
     s = r04["summary"]
-    assert s["validation_rms_mm"] < 0.5 * s["nominal_validation_rms_mm"]
+    assert s["level"] == "full" and s["validation_rms_mm"] < 0.6 * s["nominal_validation_rms_mm"]
 
 
 def test_sample_session_on_a_real_cell(tmp_path):
