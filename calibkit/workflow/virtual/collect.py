@@ -91,3 +91,15 @@ def write_sample(out_dir, seed: int = 7) -> dict:
     from calibkit.sample import write_sample_data
 
     return write_sample_data(out_dir, seed=seed)
+
+
+def open_plain(cell, **kw):
+    """The virtual cell as the earlier steps left it, nothing mounted unless given (what
+    ``calibkit.collect.virtual_cell`` gave notebooks 06 and 08 before the file boundary)."""
+    from calibkit.scenarios import open_virtual_cell
+
+    if cell.virtual_seed is None:
+        raise CellError("This is a real cell: there is no virtual cell to measure with.",
+                        where=str(cell.path), fix="import the cell's files instead "
+                        "(`calibkit import CELL STEP FILE...`).")
+    return open_virtual_cell(cell, **kw)
