@@ -45,7 +45,7 @@ def capture(cell, smoke: bool = False, n_views: int | None = None, image_size=No
     truth : dict
     """
     from calibkit import scenarios
-    from calibkit.collect import virtual_cell
+    from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.handeye.config import board_for_cell, set_handeye, setup_for_cell
     from calibkit.handeye.planning import plan_views
     from calibkit.sim.camera import capture_session, default_intrinsics, make_rig

@@ -67,7 +67,7 @@ def produce(cell, rate_hz: float = 500.0, ft_samples: int = 50, compress: bool =
     """
     import pandas as pd
 
-    from calibkit import collect
+    from calibkit.workflow.virtual.collect import open_plain
     from calibkit.io.trajectory import read_trajectory_csv
     from calibkit.sim.dynamics import (DynamicsConfig, FTSensor, JointTorqueSensor,
                                        record_static_wrenches)
@@ -79,7 +79,7 @@ def produce(cell, rate_hz: float = 500.0, ft_samples: int = 50, compress: bool =
                         "excitation.csv).", where=str(cell.path),
                         fix="run the programme cell of notebook 06 first.")
     traj = read_trajectory_csv(prog)
-    vcell = collect.virtual_cell(cell)  # the robot as mastering left it
+    vcell = open_plain(cell)  # the robot as mastering left it
     names = list(vcell.joint_names)
     sensor = JointTorqueSensor(vcell, config=DynamicsConfig(sample_rate_hz=rate_hz),
                                output="current")

@@ -35,7 +35,7 @@ MOVE = {"shift": (0.010, 0.0, 0.0), "angle_deg": 1.0}
 
 
 def _scene(cell, jog_sigma_mm=0.05, tool_xyz_mm=None, tool_rpy_deg=None):
-    from calibkit.collect import virtual_cell
+    from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.sim.tool import true_tool
     from calibkit.sim.touch import TouchOperator
     from calibkit.tcp import model_for_cell
