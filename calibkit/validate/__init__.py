@@ -12,13 +12,16 @@ One module per concept; this package re-exports their public names
 - ``conditions`` — :class:`Condition` (load and speed, §6.5–6.6), rated load, speed and
   acceleration.
 - ``source`` — the calibration under test: :func:`calibration_from_cell` (the cell's
-  04_identify), :func:`quick_identification` (stand-alone runs).
+  04_identify, read from its files).
 - ``cube`` — :func:`plan_test_cube`: the largest reachable, visible ISO cube (§6.8);
-  :class:`Reachability`, :func:`dry_run`.
-- ``programs`` — :func:`test_programs`, :func:`write_test_programs`: CSV, URScript, plan CSV.
-- ``settling`` — :func:`settling_record`: the virtual cell's speed-dependent settling scenario.
-- ``virtual`` — :class:`VirtualValidation`: pose, vAP, settling, path and drift tests on the
-  virtual cell; what it can and cannot show.
+  :class:`Reachability`.
+- ``programs`` — :func:`write_iso_test` (``iso_test.csv``: every target with its nominal and
+  compensated joint targets), :func:`test_programs`, :func:`write_test_programs`: CSV,
+  URScript, plan CSV.
+- ``kinds`` — the input kinds (the ISO 9283 logs, the IPA ISO-cube series).
+- ``logs`` — :func:`validation_run`: the validation from the stored logs alone.
+- ``measured`` — :class:`PoseTest`, :class:`PathTest`: what a test attained.
+- ``step`` — the notebook's calls: :func:`plan`, :func:`write_programme`, :func:`analyse`.
 - ``tables`` — before/after tables, :func:`validation_gap`, :func:`load_shift`.
 - ``result`` — :class:`ValidationRun`: the step's result and verdict.
 - ``registration`` — :func:`register_pose`: instrument to base from tool and target poses.
@@ -28,27 +31,33 @@ One module per concept; this package re-exports their public names
 
 from calibkit.validate.conditions import (RATED_JOINT_ACCEL, RATED_JOINT_SPEED, RATED_LOAD_KG,
                                           STANDARD_CONDITIONS, Condition)
-from calibkit.validate.cube import (CubePlan, Reachability, default_workspace, dry_run,
-                                    facing_rotation, plan_test_cube)
+from calibkit.validate.cube import (CubePlan, Reachability, default_workspace, facing_rotation,
+                                    plan_test_cube)
 from calibkit.validate.figures import (cube_scene, plot_before_after, plot_clusters, plot_drift,
                                        plot_settling, save_figures)
 from calibkit.validate.ipa_cubes import ipa_iso_cubes
-from calibkit.validate.programs import test_programs, write_test_programs
+from calibkit.validate.programs import (iso_test_table, joint_targets, read_iso_test,
+                                       test_programs, write_iso_test, write_test_programs)
 from calibkit.validate.registration import register_pose
 from calibkit.validate.result import NOTES, ValidationRun, instrument_sigma
-from calibkit.validate.settling import SettlingModel, settling_record
-from calibkit.validate.source import (IdentificationSource, calibration_from_cell,
-                                      quick_identification)
+from calibkit.validate.source import IdentificationSource, calibration_from_cell
 from calibkit.validate.tables import (before_after_table, load_shift, pose_test_table,
                                       validation_gap)
-from calibkit.validate.virtual import PathTest, PoseTest, VirtualValidation
+from calibkit.validate.measured import PathTest, PoseTest
+from calibkit.validate.logs import plan_from_log, validation_run
+from calibkit.validate import kinds as _kinds  # noqa: F401  (registers the input kinds)
+from calibkit.validate.step import (analyse, attained_scene, plan, rated_load, result_figures,
+                                   result_tables,
+                                   test_poses, verdict_line, write_programme)
 
 __all__ = [
     "RATED_LOAD_KG", "RATED_JOINT_SPEED", "RATED_JOINT_ACCEL", "Condition", "STANDARD_CONDITIONS",
-    "IdentificationSource", "quick_identification", "calibration_from_cell",
+    "IdentificationSource", "calibration_from_cell",
     "default_workspace", "facing_rotation", "Reachability", "CubePlan", "plan_test_cube",
-    "dry_run", "test_programs", "write_test_programs", "SettlingModel", "settling_record",
-    "PoseTest", "PathTest", "VirtualValidation", "pose_test_table", "before_after_table",
+    "test_programs", "write_test_programs", "iso_test_table", "joint_targets", "read_iso_test",
+    "write_iso_test", "plan_from_log", "validation_run", "analyse", "plan", "rated_load",
+    "write_programme", "result_tables", "result_figures", "attained_scene", "verdict_line", "test_poses",
+    "PoseTest", "PathTest", "pose_test_table", "before_after_table",
     "validation_gap", "load_shift", "NOTES", "instrument_sigma", "ValidationRun",
     "register_pose", "ipa_iso_cubes", "save_figures", "cube_scene", "plot_clusters",
     "plot_before_after", "plot_settling", "plot_drift",

@@ -4,7 +4,7 @@
 orientation (the SMR nest facing the instrument, :func:`facing_rotation`) reachable by the
 nominal inverse kinematics on one configuration branch (:class:`Reachability`), with the
 instrument's line of sight checked on the nominal model, and shrinks it while a dry run on the
-cell (:func:`dry_run`) misses a pose. Planning uses only the nominal model and the estimated
+cell (a dry run: ``verify``) misses a pose. Planning uses only the nominal model and the estimated
 instrument position, never the virtual cell's truth.
 
 Shapes and units: tool poses (M, 4, 4) in the base frame, m; joint positions (M, n) rad / m;
@@ -227,7 +227,7 @@ def plan_test_cube(model, instrument2base=None, target2tool=(0.0, 0.0, 0.0), wor
     n_grid, min_side, tol :
         See :func:`calibkit.iso9283.largest_test_cube`.
     verify : callable, optional
-        ``verify(plan) -> bool``, e.g. a :func:`dry_run` on the cell: while it fails, the cube
+        ``verify(plan) -> bool``, e.g. a dry run on the cell: while it fails, the cube
         shrinks by 10 % about its centre.
     target_normal : (3,) array_like
         The target's normal in the tool frame (roughly known, e.g.
@@ -300,13 +300,3 @@ def _plan(cube, reach, lo, hi) -> CubePlan:
     if not ok.all():  # pragma: no cover - the search checked these poses
         raise CalibkitError("The planned cube's poses are not reachable.", where="plan_test_cube")
     return CubePlan(cube, poses, q, reach, np.array([lo, hi]))
-
-
-def dry_run(vcell, plan: CubePlan, n_edge: int = 1) -> bool:
-    """Visit the cube's check poses once (nominal joint targets) and report whether the
-    instrument saw every one — what an engineer does before the test (jog to the corners)."""
-    q, ok = plan.reach.ik(plan.cube.check_points(n_edge))
-    if not ok.all():
-        return False
-    df = vcell.measure_poses(q, unidirectional=False, settle_s=0.5)
-    return bool(df["visible"].all())

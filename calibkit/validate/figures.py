@@ -186,13 +186,14 @@ def save_figures(cell, run: ValidationRun, model) -> dict:
         measured, ``settling.png`` and ``drift.png``.
     """
     d = cell.step_dir("08_validate")
-    b, a = run.reference
-    out = {}
-    scene = cube_scene(model, run.plan, attained=a.attained, commanded=a.commanded,
-                       magnify=1000.0)
-    out["cube.png"] = scene.save_png(d / "cube.png")
-    figs = {"clusters.png": plot_clusters(run.reference, run.plan.cube),
-            "before_after.png": plot_before_after(run.table())}
+    out, figs = {}, {}
+    if run.pose_tests:
+        b, a = run.reference
+        scene = cube_scene(model, run.plan, attained=a.attained, commanded=a.commanded,
+                           magnify=1000.0)
+        out["cube.png"] = scene.save_png(d / "cube.png")
+        figs = {"clusters.png": plot_clusters(run.reference, run.plan.cube),
+                "before_after.png": plot_before_after(run.table())}
     if run.settling:
         figs["settling.png"] = plot_settling(run.settling)
     if run.drift:

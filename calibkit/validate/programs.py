@@ -13,6 +13,7 @@ Units: joint targets rad / m, rated speed rad/s and acceleration rad/s², load k
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from calibkit import iso9283
 from calibkit.validate.conditions import RATED_JOINT_ACCEL, RATED_JOINT_SPEED, Condition
@@ -102,3 +103,144 @@ def write_test_programs(directory, plan: CubePlan, joint_names, q_after=None,
                                                 "cycles": n_cycles,
                                                 "condition": condition.label}))
     return out
+
+
+# ---------------------------------------------------------------------- the step's programme file
+ISO_TEST = "iso_test.csv"
+ISO_MAGIC = "calibkit iso9283 programme v1"
+VAP_OFFSET_M = 0.1
+LOAD_COM = (0.0, 0.0, 0.05)
+
+
+def joint_targets(plan: CubePlan, result, tool2base, which: str, load_kg: float,
+                  q_seed=None, load_com=LOAD_COM) -> np.ndarray:
+    """Joint targets of tool poses: nominal inverse kinematics (``"before"``, what the controller
+    does by itself) or the calibration's compensated solution with ``load_kg`` declared
+    (``"after"``, :func:`calibkit.compensate.compensate_targets`), (M, n) rad / m."""
+    import dataclasses
+
+    from calibkit.compensate import compensate_targets, inverse_kinematics
+    from calibkit.errors import CalibkitError
+
+    T = np.asarray(tool2base, float).reshape(-1, 4, 4)
+    if q_seed is None:
+        q_seed = np.tile(plan.reach.q_ref, (len(T), 1))
+    if which == "before":
+        q, ok = inverse_kinematics(plan.reach.model, T, q_seed)
+        if not ok.all():
+            raise CalibkitError(f"Nominal inverse kinematics failed for {int((~ok).sum())} "
+                                "targets.", where="joint_targets", fix="Plan a smaller cube.")
+        return q
+    res = dataclasses.replace(result, payload_kg=float(load_kg),
+                              payload_com=np.asarray(load_com, float))
+    return compensate_targets(res, T, q_seed)["q"]
+
+
+def iso_test_table(plan: CubePlan, result, rated_load_kg: float, n_samples: int = 60,
+                   load_pcts=(100.0, 10.0)) -> pd.DataFrame:
+    """Every target of the ISO 9283 test, with its nominal and compensated joint targets.
+
+    Rows: ``test`` = ``pose`` (P1 … P5, at each load of ``load_pcts``), ``vap`` (the via
+    points 100 mm from P1, P2, P4 along base x, y, z, and the point itself, §7.3), ``line``,
+    ``circle_large``, ``circle_small`` (the test paths, ``n_samples`` each, §8). Columns:
+    ``test, target, point, approach, load_pct, x, y, z`` (tool pose, m), ``rx, ry, rz``
+    (rotation vector, rad), ``smr_x, smr_y, smr_z`` (the commanded target position, m), then
+    ``nominal_<joint>`` and ``calibrated_<joint>`` (rad / m).
+    """
+    cube, t_smr = plan.cube, np.asarray(result.target2tool, float)[0]
+    blocks = []
+
+    def add(test, names, T, load_pct, q_seed, point=None, approach=None):
+        load = rated_load_kg * load_pct / 100.0
+        qb = joint_targets(plan, result, T, "before", load, q_seed)
+        qa = joint_targets(plan, result, T, "after", load, q_seed)
+        tab = iso9283.program_table(T)
+        df = pd.DataFrame({"test": test, "target": names,
+                           "point": point if point is not None else names,
+                           "approach": approach if approach is not None else "",
+                           "load_pct": load_pct})
+        for c in ("x", "y", "z", "rx", "ry", "rz"):
+            df[c] = tab[c].to_numpy()
+        smr = np.einsum("mij,j->mi", T[:, :3, :3], t_smr) + T[:, :3, 3]
+        for k, c in enumerate("xyz"):
+            df[f"smr_{c}"] = smr[:, k]
+        for k, j in enumerate(plan.reach.model.joint_names):
+            df[f"nominal_{j}"] = qb[:, k]
+        for k, j in enumerate(plan.reach.model.joint_names):
+            df[f"calibrated_{j}"] = qa[:, k]
+        blocks.append(df)
+
+    names = [f"P{k + 1}" for k in range(5)]
+    for lp in load_pcts:
+        add("pose", names, plan.poses, lp, plan.q_nominal)
+    for k in (0, 1, 3):
+        T = plan.poses[k]
+        vias = []
+        for h in range(3):
+            via = T.copy()
+            via[h, 3] += VAP_OFFSET_M
+            vias.append(via)
+        add("vap", [f"P{k + 1}_via_{a}" for a in "xyz"], np.array(vias), 100.0,
+            np.tile(plan.q_nominal[k], (3, 1)), point=f"P{k + 1}", approach=list("xyz"))
+    for name in ("line", "circle_large", "circle_small"):
+        pts, _ = (cube.line_path(n_samples) if name == "line"
+                  else cube.circle_path(name == "circle_large", n_samples))
+        T = cube._poses(pts)
+        q_seed, ok = plan.reach.ik(T)
+        add(name, [f"{name}_{i:03d}" for i in range(len(T))], T, 100.0, q_seed)
+    return pd.concat(blocks, ignore_index=True)
+
+
+def write_iso_test(directory, plan: CubePlan, result, rated_load_kg: float, n_cycles: int,
+                   n_samples: int = 60, **kw) -> list:
+    """Write the step's test programme into ``directory`` (``steps/08_validate``).
+
+    ``iso_test.csv`` (:func:`iso_test_table`, with a ``#`` header: cube centre, side, rotation
+    and axes, rated load, load centre of mass) — what the engineer, or the virtual operator,
+    runs — and the pose-test programmes of :func:`write_test_programs` (URScript, CSV, plan CSV)
+    with the nominal and the compensated targets at rated load.
+
+    Returns
+    -------
+    list of Path
+    """
+    import json
+    from pathlib import Path
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    tab = iso_test_table(plan, result, rated_load_kg, n_samples)
+    c = plan.cube
+    head = {"centre_m": c.centre.tolist(), "side_m": c.side, "rotation": c.rotation.tolist(),
+            "axes": c.axes.tolist(), "rated_load_kg": rated_load_kg,
+            "load_com_m": list(LOAD_COM), "n_cycles": int(n_cycles),
+            "target2tool_m": np.asarray(result.target2tool, float)[0].tolist(),
+            "workspace_m": plan.workspace.tolist()}
+    text = (f"# {ISO_MAGIC}; units: m, rad\n# cube: {json.dumps(head)}\n"
+            + tab.to_csv(index=False, float_format="%.12g", lineterminator="\n"))
+    p = d / ISO_TEST
+    p.write_text(text, encoding="utf-8")
+    q100 = tab[(tab.test == "pose") & (tab.load_pct == 100.0)]
+    q_after = q100[[f"calibrated_{j}" for j in plan.reach.model.joint_names]].to_numpy(float)
+    return [p] + write_test_programs(d, plan, plan.reach.model.joint_names, q_after, n_cycles,
+                                     load_kg=rated_load_kg, **kw)
+
+
+def read_iso_test(path) -> tuple[dict, pd.DataFrame]:
+    """Read ``iso_test.csv``: (header dict of :func:`write_iso_test`, the targets table)."""
+    import json
+    from pathlib import Path
+
+    from calibkit.errors import DataError
+
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    if not lines or ISO_MAGIC not in lines[0] or not lines[1].startswith("# cube: "):
+        raise DataError("Not an ISO 9283 test programme written by calibkit.", where=str(path),
+                        fix="Write it with the 08_validate notebook.")
+    head = json.loads(lines[1][len("# cube: "):])
+    import io
+
+    tab = pd.read_csv(io.StringIO("\n".join(lines[2:])), keep_default_na=False,
+                      na_values=[""])
+    tab["approach"] = tab["approach"].fillna("").astype(str)
+    return head, tab

@@ -56,7 +56,7 @@ class ValidationRun:
     """
 
     source: IdentificationSource
-    plan: CubePlan
+    plan: CubePlan | None
     rated_load_kg: float
     pose_tests: list = field(default_factory=list)  # [(before, after)], reference first
     vap: dict | None = None  # {"before": {...}, "after": {...}} from multidirectional_test
@@ -73,7 +73,7 @@ class ValidationRun:
         """The (before, after) pose tests at the first condition (100 % load, 100 % speed)."""
         if not self.pose_tests:
             raise CalibkitError("No pose test has been run.", where="ValidationRun",
-                                fix="Run VirtualValidation.pose_test first.")
+                                fix="Import the pose test logs (kind pose_test).")
         return self.pose_tests[0]
 
     def table(self) -> pd.DataFrame:
@@ -88,9 +88,11 @@ class ValidationRun:
 
     def summary(self, tolerances: dict) -> dict:
         """Headline numbers (mm) and verdicts against the cell's tolerances."""
-        b, a = (t.characteristics() for t in self.reference)
         goal = float(tolerances.get("accuracy_goal_mm", 0.2))
         rgoal = float(tolerances.get("repeatability_goal_mm", 0.05))
+        if not self.pose_tests:
+            return self._real_summary(goal, rgoal)
+        b, a = (t.characteristics() for t in self.reference)
         gap = self.gap()
         meets_acc = bool(a["error_mean"] * 1e3 <= goal)
         meets_rep = bool(a["RP_l_max"] * 1e3 <= rgoal)
@@ -107,6 +109,31 @@ class ValidationRun:
             "gap_ratio": gap["ratio"], "gap_flagged": gap["flagged"],
             "cube_side_mm": self.plan.cube.side * 1e3, "n_cycles": int(a["poses"]["P1"]["n"]),
         }
+
+    def _real_summary(self, goal: float, rgoal: float) -> dict:
+        """The summary of a validation on a real series of ISO cubes alone (no P1..P5 test):
+        AP per cube (largest of its poses), mean over the cubes; RP at the visited centres."""
+        if not self.real_data:
+            raise CalibkitError("No pose test and no real-data cubes.", where="ValidationRun")
+        cubes, cent = self.real_data["cubes"], self.real_data["centres"]
+        after = "AP_max_mm_after" in cubes.columns
+        ap_b = float(cubes["AP_max_mm"].mean())
+        ap_a = float(cubes["AP_max_mm_after"].mean()) if after else None
+        me_b = float(cubes["AP_mean_mm"].mean())
+        me_a = float(cubes["AP_mean_mm_after"].mean()) if after else None
+        rp = float(cent["RP_l_mm"].max()) if len(cent) else None
+        meets_acc = bool(me_a is not None and me_a <= goal)
+        meets_rep = bool(rp is not None and rp <= rgoal)
+        return {"verdict": "pass" if meets_acc and meets_rep else "fail",
+                "ap_after_mm": ap_a, "ap_before_mm": ap_b, "rp_after_mm": rp,
+                "rp_before_mm": rp, "mean_error_after_mm": me_a, "mean_error_before_mm": me_b,
+                "accuracy_goal_mm": goal, "meets_accuracy_goal": meets_acc,
+                "repeatability_goal_mm": rgoal, "meets_repeatability_goal": meets_rep,
+                "identification_validation_rms_mm": self.source.validation_rms_mm,
+                "identification_train_rms_mm": self.source.train_rms_mm,
+                "gap_ratio": None, "gap_flagged": False, "cube_side_mm": None,
+                "n_cycles": None, "n_cubes": int(self.real_data["n_cubes"]),
+                "basis": "real ISO cube series (AP: mean over the cubes of the largest AP_p)"}
 
     def data(self) -> dict:
         """Every characteristic with units and conditions (JSON-ready)."""
@@ -137,8 +164,10 @@ class ValidationRun:
                          f"alone gives RP_l ≈ {3.62 * s * 1e3:.3f} mm (3.62 σ): the measured RP "
                          "is the robot's repeatability combined with the instrument's, an upper "
                          "bound of the robot's own.")
-        out = {"identification": self.source.summary(), "cube": self.plan.summary(),
-               "rated_load_kg": self.rated_load_kg, "pose_tests": conds, "gap": self.gap(),
+        out = {"identification": self.source.summary(),
+               "cube": self.plan.summary() if self.plan is not None else {},
+               "rated_load_kg": self.rated_load_kg, "pose_tests": conds,
+               "gap": self.gap() if self.pose_tests else {},
                "notes": notes, "instrument_sigma_mm": mm(self.instrument_sigma_m)}
         if len(self.pose_tests) > 1:
             low = [p for p in self.pose_tests[1:]
@@ -182,6 +211,8 @@ class ValidationRun:
 
     def arrays(self) -> dict:
         """Attained positions of the pose tests, (conditions, 2, cycles, 5, 3) m, and commands."""
+        if not self.pose_tests:
+            return {}
         att = np.array([[t.attained for t in pair] for pair in self.pose_tests])
         return {"attained_m": att, "commanded_m": self.reference[0].commanded,
                 "q_before": self.reference[0].q, "q_after": self.reference[1].q}

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit import iso9283
-from calibkit.validate.virtual import PoseTest
+from calibkit.validate.measured import PoseTest
 
 
 def pose_test_table(test: PoseTest) -> pd.DataFrame:

@@ -1,4 +1,17 @@
-"""Before vs after on the virtual cell: the ISO 9283 tests of a calibration.
+"""The virtual operator of step 08: runs the ISO 9283 test programme on the virtual cell and
+stores the tracker's logs, as an engineer does on a real cell.
+
+:func:`produce` reads the programme the step wrote (``steps/08_validate/iso_test.csv``:
+every target with its nominal and compensated joint targets), runs on a warm virtual robot the
+pose test at the standard's four conditions, the vAP approaches, the settling moves, the test
+paths and (on a cold copy of the cell) the drift test, each "before" with the nominal targets and
+"after" with the compensated ones, and stores the logs in the calibkit ISO 9283 log format
+(:mod:`calibkit.io.iso_log`) in ``raw/08_validate/<kind>/`` with the role. :func:`write_sample`
+regenerates ``sample_data/08_validate``.
+
+:class:`VirtualValidation` is the same set of tests driven from a plan and a calibration in
+memory (stand-alone tests and benchmarks, :func:`quick_identification`); :func:`dry_run` visits
+the cube's check poses.
 
 The same Cartesian test targets are commanded with the nominal model (what the controller does
 by itself) and with the calibrated model (compensated targets,
@@ -33,84 +46,63 @@ joint targets (5, n) rad / m; characteristics in SI (m).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass  # noqa: F401
 
 import numpy as np
 
 from calibkit import iso9283
 from calibkit.compensate import compensate_targets, inverse_kinematics
-from calibkit.errors import CalibkitError
+from calibkit.errors import CalibkitError, CellError
+from calibkit.sim.settling import SettlingModel, settling_record
 from calibkit.validate.conditions import (RATED_JOINT_ACCEL, RATED_JOINT_SPEED, RATED_LOAD_KG,
-                                          Condition)
+                                          STANDARD_CONDITIONS, Condition)
 from calibkit.validate.cube import CubePlan
-from calibkit.validate.settling import SettlingModel, settling_record
+from calibkit.validate.measured import PathTest, PoseTest
+from calibkit.validate.source import IdentificationSource
+
+STEP = "08_validate"
 
 
-@dataclass
-class PoseTest:
-    """Attained positions of a pose test (base frame, m).
+def quick_identification(vcell, model=None, n_train: int = 60, n_validation: int = 40,
+                         level: str = "full+compliance", payload_kg: float | None = None,
+                         payload_com=(0.0, 0.0, 0.05)) -> IdentificationSource:
+    """A quick identification on a virtual cell, for stand-alone validation runs without a cell
+    folder (tests, benchmarks). The 08_validate step never uses it: it validates the cell's
+    04_identify (:func:`calibration_from_cell`).
 
-    Attributes
-    ----------
-    which : str
-        ``"before"`` (nominal joint targets) or ``"after"`` (compensated).
-    condition : Condition
-    load_kg : float
-    attained : (n_cycles, 5, 3) array
-        Measured SMR positions at P1..P5 in each cycle (NaN on drop-out).
-    commanded : (5, 3) array
-        The command SMR positions.
-    q : (5, n) array
-        The joint targets sent.
+    Random reachable poses (the virtual cell's sampler, a stand-in for the Collect step's
+    planner) are measured with ``payload_kg`` mounted (default: the robot's rated load,
+    :data:`RATED_LOAD_KG`), identified at ``level`` with that payload declared, and evaluated
+    on ``n_validation`` further poses.
+
+    Returns
+    -------
+    IdentificationSource
     """
+    from calibkit.identify import identify
 
-    which: str
-    condition: Condition
-    load_kg: float
-    attained: np.ndarray
-    commanded: np.ndarray
-    q: np.ndarray
-
-    def errors(self) -> np.ndarray:
-        """Position error of every visit, (n_cycles, 5), m."""
-        return np.linalg.norm(self.attained - self.commanded[None], axis=2)
-
-    def characteristics(self) -> dict:
-        """AP, RP per pose and AD/RD between P2 and P4 (SI)."""
-        per = {}
-        for k in range(5):
-            ap = iso9283.pose_accuracy_ap(self.attained[:, k], self.commanded[k])
-            rp = iso9283.pose_repeatability_rp(self.attained[:, k])
-            per[f"P{k + 1}"] = {"AP_p": ap["AP_p"], "AP_x": ap["AP_x"], "AP_y": ap["AP_y"],
-                                "AP_z": ap["AP_z"], "RP_l": rp["RP_l"], "n": ap["n"]}
-        ad = iso9283.distance_accuracy_ad(self.attained[:, 1], self.attained[:, 3],
-                                          self.commanded[1], self.commanded[3])
-        rd = iso9283.distance_repeatability_rd(self.attained[:, 1], self.attained[:, 3])
-        e = self.errors()
-        e = e[np.isfinite(e)]
-        return {"poses": per, "AD_p": ad["AD_p"], "RD_p": rd["RD_p"],
-                "AP_p_max": max(v["AP_p"] for v in per.values()),
-                "RP_l_max": max(v["RP_l"] for v in per.values()),
-                "error_mean": float(e.mean()), "error_rms": float(np.sqrt(np.mean(e ** 2))),
-                "error_max": float(e.max()),
-                "n_dropouts": int(np.isnan(self.attained[..., 0]).sum())}
+    model = vcell.model if model is None else model
+    if payload_kg is None:
+        payload_kg = RATED_LOAD_KG.get(model.name, 0.0)
+    vcell.set_payload(payload_kg, payload_com)
+    tr = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(n_train)))
+    va = vcell.measurement_set(vcell.measure_poses(vcell.random_reachable_poses(n_validation)))
+    res = identify(model, tr, level, payload_kg=payload_kg, payload_com=payload_com)
+    val = res.evaluate(va)
+    return IdentificationSource(res, "quick", res.train["rms_mm"], val["rms_mm"],
+                                f"quick {level} identification on the virtual cell, "
+                                f"stand-alone ({n_train} training, {n_validation} hold-out "
+                                f"poses, {payload_kg:g} kg payload)")
 
 
-@dataclass
-class PathTest:
-    """Attained paths of a quasi-static path test (base frame, m)."""
-
-    name: str
-    which: str
-    commanded: np.ndarray  # (M, 3)
-    attained: list  # n cycles of (M, 3)
-    closed: bool
-
-    def characteristics(self) -> dict:
-        at = iso9283.path_accuracy_at(self.attained, self.commanded, self.closed)
-        rt = iso9283.path_repeatability_rt(self.attained, self.commanded, self.closed)
-        return {"AT_p": at["AT_p"], "RT_l": rt["RT_l"], "n_cycles": at["n_cycles"],
-                "length_m": float(np.sum(np.linalg.norm(np.diff(self.commanded, axis=0), axis=1)))}
+def dry_run(vcell, plan: CubePlan, n_edge: int = 1) -> bool:
+    """Visit the cube's check poses once (nominal joint targets) and report whether the
+    instrument saw every one — what an engineer does before the test (jog to the corners)."""
+    q, ok = plan.reach.ik(plan.cube.check_points(n_edge))
+    if not ok.all():
+        return False
+    df = vcell.measure_poses(q, unidirectional=False, settle_s=0.5)
+    return bool(df["visible"].all())
 
 
 class VirtualValidation:
@@ -315,3 +307,207 @@ class VirtualValidation:
             self.vcell.wait(max(0.0, interval_s - (self.vcell.time_s - start)))
         d = iso9283.drift_of_pose_characteristics(times, groups, self.smr(self.plan.poses[:1])[0])
         return {**d, "which": which, "interval_s": interval_s, "n_per_group": n_per_group}
+
+
+# ---------------------------------------------------------------------- the virtual operator
+class _Runner:
+    """Runs the targets of ``iso_test.csv`` on a virtual cell and logs what the tracker saw."""
+
+    def __init__(self, vcell, head: dict, tab):
+        self.vcell, self.head, self.tab = vcell, head, tab
+        self.names = vcell.model.joint_names
+        self.rated = float(head["rated_load_kg"])
+        self.com = np.asarray(head["load_com_m"], float)
+
+    def targets(self, test: str, which: str, load_pct: float = 100.0, point=None):
+        m = (self.tab["test"] == test) & (self.tab["load_pct"] == load_pct)
+        if point is not None:
+            m &= self.tab["point"] == point
+        rows = self.tab[m]
+        pre = "nominal_" if which == "before" else "calibrated_"
+        return rows, rows[[pre + j for j in self.names]].to_numpy(float)
+
+    def set(self, c: Condition) -> float:
+        load = c.load_fraction * self.rated
+        self.vcell.set_payload(load, self.com)
+        self.vcell.joint_speed = RATED_JOINT_SPEED * c.speed_fraction
+        self.vcell.joint_accel = RATED_JOINT_ACCEL * c.speed_fraction ** 2
+        return load
+
+    def measure(self, q, unidirectional=True, settle_s=2.0):
+        return self.vcell.measure_poses(np.atleast_2d(q), unidirectional=unidirectional,
+                                        settle_s=settle_s)
+
+    def columns(self, df, q, rows, extra: dict) -> dict:
+        out = dict(extra)
+        out["timestamp"] = df["t"].to_numpy(float)
+        for k, c in enumerate("xyz"):
+            out[f"command_{c}"] = rows[f"smr_{c}"].to_numpy(float) * 1e3
+        for k in range(q.shape[1]):
+            out[f"target_q_{k}"] = q[:, k]
+        for k, j in enumerate(self.names):
+            out[f"actual_q_{k}"] = df[j].to_numpy(float)
+        for c, col in zip("XYZ", ("tracker_x", "tracker_y", "tracker_z")):
+            out[c] = df[col].to_numpy(float) * 1e3
+        return out
+
+
+def _concat(blocks: list) -> dict:
+    """Concatenate column blocks; scalars are broadcast to their block's length."""
+    def n(b):
+        return len(b["timestamp"])
+    return {k: np.concatenate([np.broadcast_to(np.asarray(b[k]), (n(b),)) for b in blocks])
+            for k in blocks[0]}
+
+
+def pose_log(r: _Runner, which: str, n_cycles: int, conditions=STANDARD_CONDITIONS) -> dict:
+    """The pose test (§7.2) at each condition: n cycles of P1 → P5 → P4 → P3 → P2."""
+    blocks = []
+    seq = iso9283.pose_sequence(n_cycles)
+    for c in conditions:
+        load = r.set(c)
+        rows, q5 = r.targets("pose", which, round(c.load_fraction * 100.0, 6))
+        q = q5[seq[:, 1]]
+        df = r.measure(q)
+        blocks.append(r.columns(df, q, rows.iloc[seq[:, 1]], {
+            "point": [f"P{k + 1}" for k in seq[:, 1]], "cycle": seq[:, 0] + 1,
+            "load_pct": 100 * c.load_fraction, "speed_pct": 100 * c.speed_fraction,
+            "load_kg": load}))
+    return _concat(blocks)
+
+
+def vap_log(r: _Runner, which: str, n_cycles: int) -> dict:
+    """vAP (§7.3): P1, P2, P4 each approached n times from a via 100 mm along x, y, z."""
+    r.set(Condition())
+    _, q5 = r.targets("pose", which)
+    blocks = []
+    for k in (0, 1, 3):
+        p = f"P{k + 1}"
+        vias, qv = r.targets("vap", which, point=p)
+        prow, _ = r.targets("pose", which)
+        for h, a in enumerate("xyz"):
+            q = np.tile(np.stack([qv[h], q5[k]]), (n_cycles, 1))
+            df = r.measure(q, unidirectional=False).iloc[1::2]
+            qq = q[1::2]
+            blocks.append(r.columns(df, qq, prow.iloc[[k] * n_cycles], {
+                "point": p, "cycle": np.arange(1, n_cycles + 1), "approach": a}))
+    return _concat(blocks)
+
+
+def settling_log(r: _Runner, n_cycles: int, model: SettlingModel = SettlingModel()) -> dict:
+    """Stabilisation (§7.5, §7.6): the move P2 → P1 (compensated targets) at 100/50/10 % speed
+    and full load, the tracker streaming at ``model.rate_hz``."""
+    blocks = []
+    for c in [c for c in STANDARD_CONDITIONS if c.load_fraction == 1.0]:
+        r.set(c)
+        _, q5 = r.targets("pose", "after")
+        for cyc in range(n_cycles):
+            rec = settling_record(r.vcell, q5[1], q5[0], c.speed_fraction, RATED_JOINT_SPEED,
+                                  RATED_JOINT_ACCEL, model)
+            n = len(rec["t"])
+            blocks.append({"point": "P1", "cycle": np.full(n, cyc + 1),
+                           "load_pct": 100.0, "speed_pct": 100 * c.speed_fraction,
+                           "timestamp": rec["t"],
+                           "in_position": (rec["t"] >= rec["t_attained"]).astype(int),
+                           **{k: rec["points"][:, i] * 1e3 for i, k in enumerate("XYZ")}})
+    return _concat(blocks)
+
+
+def path_log(r: _Runner, which: str, n_cycles: int) -> dict:
+    """The test paths (§8.2, §8.3), quasi-static: every sample reached and measured in turn."""
+    r.set(Condition())
+    blocks = []
+    for name in ("line", "circle_large", "circle_small"):
+        rows, q = r.targets(name, which)
+        closed = name.startswith("circle")
+        r.measure(q[-1:], unidirectional=False, settle_s=0.0)  # run-in from the path's end
+        qq = np.vstack([q, q[:1]]) if closed else q
+        for cyc in range(n_cycles):
+            df = r.measure(qq, unidirectional=False, settle_s=0.0).iloc[:len(q)]
+            blocks.append(r.columns(df, q, rows, {"point": rows["target"].to_numpy(),
+                                                  "cycle": cyc + 1, "path": name}))
+    return _concat(blocks)
+
+
+def drift_log(r: _Runner, which: str, duration_s: float, interval_s: float,
+              n_per_group: int) -> dict:
+    """Drift (§7.7) from the cell's current state (run it cold): a group of ``n_per_group``
+    pose cycles every ``interval_s`` for ``duration_s``."""
+    r.set(Condition())
+    rows, q5 = r.targets("pose", which)
+    seq = iso9283.pose_sequence(n_per_group)
+    t0, g, blocks = r.vcell.time_s, 0, []
+    while r.vcell.time_s - t0 <= duration_s + 1e-9:
+        start = r.vcell.time_s
+        g += 1
+        q = q5[seq[:, 1]]
+        df = r.measure(q)
+        blocks.append(r.columns(df, q, rows.iloc[seq[:, 1]], {
+            "group": g, "point": [f"P{k + 1}" for k in seq[:, 1]],
+            "cycle": seq[:, 0] + 1 + (g - 1) * n_per_group}))
+        r.vcell.wait(max(0.0, interval_s - (r.vcell.time_s - start)))
+    return _concat(blocks)
+
+
+def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_cycles: int = 3,
+            drift_hours: float = 8.0, drift_interval_s: float = 600.0, drift_group: int = 5,
+            tests=("pose", "vap", "settling", "path", "drift")) -> list[str]:
+    """Run the step's programme (``steps/08_validate/iso_test.csv``) on the virtual cell and
+    store the logs, "before" (nominal targets) and "after" (compensated).
+
+    Parameters
+    ----------
+    cell : calibkit.cell.Cell
+        A virtual cell whose 08 programme is written.
+    n_cycles : int, optional
+        Pose-test cycles (default: the programme's).
+    path_cycles, settling_cycles : int
+    drift_hours, drift_interval_s, drift_group :
+        The drift test from cold: duration h, interval s, cycles per group.
+    tests : tuple of str
+        Which tests to run.
+
+    Returns
+    -------
+    list of str
+        The raw names stored.
+    """
+    from calibkit.collect import virtual_cell
+    from calibkit.inputs import store_input
+    from calibkit.io.iso_log import iso_log_text
+    from calibkit.validate.programs import ISO_TEST, read_iso_test
+
+    p = cell.step_dir(STEP) / ISO_TEST
+    if not p.is_file():
+        raise CellError("No test programme to run: steps/08_validate/iso_test.csv is missing.",
+                        where=str(cell.path), fix="Run the notebook's programme cell first.")
+    head, tab = read_iso_test(p)
+    n_cycles = int(n_cycles or head["n_cycles"])
+    vc = virtual_cell(cell)
+    vc.warm_up()  # the field rule: warm up before measuring
+    r = _Runner(vc, head, tab)
+    robot = cell.model().name
+    names = []
+
+    def store(kind, which, cols, note):
+        text = iso_log_text(kind, which, cols, robot, note)
+        names.append(store_input(cell, STEP, f"{kind}_test", text.encode(),
+                                 f"{kind}_test_{which}.csv", role=which,
+                                 source="virtual operator"))
+
+    for which in ("before", "after"):
+        if "pose" in tests:
+            store("pose", which, pose_log(r, which, n_cycles), "ISO 9283 pose test")
+        if "vap" in tests:
+            store("vap", which, vap_log(r, which, n_cycles), "ISO 9283 vAP")
+    if "settling" in tests:
+        store("settling", "after", settling_log(r, settling_cycles), "settling P2 -> P1")
+    if "path" in tests:
+        for which in ("before", "after"):
+            store("path", which, path_log(r, which, path_cycles), "ISO 9283 paths")
+    if "drift" in tests:
+        for which in ("before", "after"):
+            cold = _Runner(virtual_cell(cell), head, tab)
+            store("drift", which, drift_log(cold, which, drift_hours * 3600.0, drift_interval_s,
+                                            drift_group), "ISO 9283 drift from cold")
+    return names
