@@ -26,6 +26,7 @@ import numpy as np
 
 import calibkit
 from calibkit import iso9283, validate as V
+from calibkit.workflow.virtual import validate as W
 from calibkit.sim import VirtualCell
 
 
@@ -51,12 +52,12 @@ def virtual(seeds, cycles: int) -> None:
         vc = VirtualCell(m, seed=seed)
         vc.warm_up()
         t0 = time.perf_counter()
-        src = V.quick_identification(vc, m)  # no cell: a stand-alone calibration (60 + 40 poses)
+        src = W.quick_identification(vc, m)  # no cell: a stand-alone calibration (60 + 40 poses)
         t_id = time.perf_counter() - t0
         plan = V.plan_test_cube(m, src.result.instrument2base, src.result.target2tool[0],
                                 target_normal=vc.tracker.target2tool[:3, 2],
-                                verify=lambda p, vc=vc: V.dry_run(vc, p))
-        vv = V.VirtualValidation(vc, src.result, plan)
+                                verify=lambda p, vc=vc: W.dry_run(vc, p))
+        vv = W.VirtualValidation(vc, src.result, plan)
         t0 = time.perf_counter()
         b = vv.pose_test("before", V.Condition(1.0, 1.0), cycles).characteristics()
         a = vv.pose_test("after", V.Condition(1.0, 1.0), cycles).characteristics()

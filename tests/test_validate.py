@@ -12,6 +12,7 @@ import pytest
 
 import calibkit
 from calibkit import iso9283, validate as V
+from calibkit.workflow.virtual import validate as W
 from calibkit.sim import VirtualCell
 
 N_CYCLES = 15
@@ -23,11 +24,11 @@ def setup():
     m = calibkit.load_model("ur10e")
     vc = VirtualCell(m, seed=7)
     vc.warm_up()
-    src = V.quick_identification(vc, m, 40, 20)
+    src = W.quick_identification(vc, m, 40, 20)
     plan = V.plan_test_cube(m, src.result.instrument2base, src.result.target2tool[0],
                             target_normal=vc.tracker.target2tool[:3, 2],
-                            verify=lambda p: V.dry_run(vc, p))
-    vv = V.VirtualValidation(vc, src.result, plan)
+                            verify=lambda p: W.dry_run(vc, p))
+    vv = W.VirtualValidation(vc, src.result, plan)
     ref = (vv.pose_test("before", V.Condition(1.0, 1.0), N_CYCLES),
            vv.pose_test("after", V.Condition(1.0, 1.0), N_CYCLES))
     truth_after = vc.last_truth
@@ -50,7 +51,7 @@ def test_the_plan_is_an_iso_cube_the_nominal_robot_reaches_in_sight(setup):
     assert plan.cube.side >= 0.2
     assert np.all(plan.cube.corners >= lo - 1e-9) and np.all(plan.cube.corners <= hi + 1e-9)
     assert np.allclose(m.fk(plan.q_nominal), plan.poses, atol=1e-9)
-    assert V.dry_run(setup["vc"], plan)
+    assert W.dry_run(setup["vc"], plan)
 
 
 def test_before_after_on_the_virtual_ur10e(setup):
@@ -137,8 +138,8 @@ def test_settling_scenario_matches_the_closed_form_of_one_joint():
     vc = VirtualCell(m, seed=3, config=cfg, tracker_options={"mpe_const": 0.0, "mpe_per_m": 0.0},
                      tracker2base=t2b, target2tool=s2t)
     q_from = q_to - np.array([0.6, 0, 0, 0, 0, 0])
-    sm = V.SettlingModel(damping_ratio=0.02, rate_hz=20_000.0, before_s=0.05, after_s=0.3)
-    rec = V.settling_record(vc, q_from, q_to, 1.0, rated_speed=1.0, rated_accel=4.0, model=sm)
+    sm = W.SettlingModel(damping_ratio=0.02, rate_hz=20_000.0, before_s=0.05, after_s=0.3)
+    rec = W.settling_record(vc, q_from, q_to, 1.0, rated_speed=1.0, rated_accel=4.0, model=sm)
     assert np.isfinite(rec["points"]).all()
     k = vc.robot.stiffness[0]
     M11 = V.settling._joint_inertia(vc.robot, vc.robot.actual())[0]
@@ -208,7 +209,7 @@ def test_an_over_fitted_calibration_is_flagged(setup):
     vc.set_payload(12.5, (0.0, 0.0, 0.05))
     tr = vc.measurement_set(vc.measure_poses(vc.random_reachable_poses(14)))
     res = identify(m, tr, "full+compliance", payload_kg=12.5, payload_com=(0.0, 0.0, 0.05))
-    vv = V.VirtualValidation(vc, res, setup["plan"])
+    vv = W.VirtualValidation(vc, res, setup["plan"])
     c = vv.pose_test("after", V.Condition(1.0, 1.0), 5).characteristics()
     gap = V.validation_gap(c["error_rms"] * 1e3, res.train["rms_mm"])
     assert gap["flagged"], gap

@@ -191,7 +191,7 @@ def read_iso_log(path, test: str | None = None) -> IsoLog:
     if t != "path" and t != "vap":
         bad = np.flatnonzero(~np.array([bool(_POINT.match(p)) for p in point]))
         if bad.size:
-            raise DataError(f"Point {point[bad[0]]!r} is not one of the cube's P1 … P5.",
+            raise DataError(f"Point {str(point[bad[0]])!r} is not one of the cube's P1 … P5.",
                             where=f"{where}, {table.row_text(bad[0])}, column 'point'",
                             fix="Label each row with its test pose P1 … P5 (ISO 9283 §6.8).")
     cycle = table.column("cycle")
@@ -262,14 +262,14 @@ def read_iso_log(path, test: str | None = None) -> IsoLog:
         out.approach = df["approach"].astype("string").str.strip().to_numpy(dtype=str)
         bad = np.flatnonzero(~np.isin(out.approach, ["x", "y", "z"]))
         if bad.size:
-            raise DataError(f"Approach {out.approach[bad[0]]!r} is not x, y or z.",
+            raise DataError(f"Approach {str(out.approach[bad[0]])!r} is not x, y or z.",
                             where=f"{where}, {table.row_text(bad[0])}, column 'approach'",
                             fix="Name the direction each pose was approached from (§7.3).")
     if t == "path":
         out.path = df["path"].astype("string").str.strip().to_numpy(dtype=str)
         bad = np.flatnonzero(~np.isin(out.path, PATHS))
         if bad.size:
-            raise DataError(f"Path {out.path[bad[0]]!r} is not one of {', '.join(PATHS)}.",
+            raise DataError(f"Path {str(out.path[bad[0]])!r} is not one of {', '.join(PATHS)}.",
                             where=f"{where}, {table.row_text(bad[0])}, column 'path'",
                             fix="Name the test path of each sample (§8).")
         if command is None:

@@ -304,7 +304,7 @@ def validation_run(files, source, model, rated_load_kg: float | None = None, ins
 
         raw, ms = read_ipa(ipa[-1])
         real = {**ipa_iso_cubes(raw, ms, model, calibrated=res), "source": ipa[-1].name,
-                "calibration": f"the cell's 04_identify ({res.level})"}
+                "calibration": f"the cell's 04_identify ({res.level})", "q": ms.q}
         if run is None:
             run = ValidationRun(source, None, rated)
         run.real_data = real

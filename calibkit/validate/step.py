@@ -134,4 +134,6 @@ def verdict_line(run, cell) -> str:
 
 def test_poses(run):
     """Joint targets of the test poses (for the "not used to fit" check), or None."""
-    return run.plan.q_nominal if run.plan is not None else None
+    if run.plan is not None:
+        return run.plan.q_nominal
+    return run.real_data.get("q") if run.real_data else None

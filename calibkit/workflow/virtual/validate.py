@@ -46,6 +46,7 @@ joint targets (5, n) rad / m; characteristics in SI (m).
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from dataclasses import dataclass  # noqa: F401
 
 import numpy as np
@@ -360,8 +361,12 @@ def _concat(blocks: list) -> dict:
             for k in blocks[0]}
 
 
-def pose_log(r: _Runner, which: str, n_cycles: int, conditions=STANDARD_CONDITIONS) -> dict:
-    """The pose test (§7.2) at each condition: n cycles of P1 → P5 → P4 → P3 → P2."""
+def pose_log(r: _Runner, which: str, n_cycles: int, conditions=STANDARD_CONDITIONS,
+             truth: dict | None = None) -> dict:
+    """The pose test (§7.2) at each condition: n cycles of P1 → P5 → P4 → P3 → P2.
+
+    ``truth`` (a dict, optional) receives the true target positions in base of the first
+    condition, ``truth[which]`` (n_cycles·5, 3) m, in the logged order (tests only)."""
     blocks = []
     seq = iso9283.pose_sequence(n_cycles)
     for c in conditions:
@@ -369,6 +374,8 @@ def pose_log(r: _Runner, which: str, n_cycles: int, conditions=STANDARD_CONDITIO
         rows, q5 = r.targets("pose", which, round(c.load_fraction * 100.0, 6))
         q = q5[seq[:, 1]]
         df = r.measure(q)
+        if truth is not None and which not in truth:
+            truth[which] = r.vcell.last_truth["target2base"][:, :3, 3].copy()
         blocks.append(r.columns(df, q, rows.iloc[seq[:, 1]], {
             "point": [f"P{k + 1}" for k in seq[:, 1]], "cycle": seq[:, 0] + 1,
             "load_pct": 100 * c.load_fraction, "speed_pct": 100 * c.speed_fraction,
@@ -451,7 +458,8 @@ def drift_log(r: _Runner, which: str, duration_s: float, interval_s: float,
 
 def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_cycles: int = 3,
             drift_hours: float = 8.0, drift_interval_s: float = 600.0, drift_group: int = 5,
-            tests=("pose", "vap", "settling", "path", "drift")) -> list[str]:
+            tests=("pose", "vap", "settling", "path", "drift"),
+            truth: dict | None = None) -> list[str]:
     """Run the step's programme (``steps/08_validate/iso_test.csv``) on the virtual cell and
     store the logs, "before" (nominal targets) and "after" (compensated).
 
@@ -486,6 +494,8 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
     vc = virtual_cell(cell)
     vc.warm_up()  # the field rule: warm up before measuring
     r = _Runner(vc, head, tab)
+    if truth is not None:
+        truth["tracker2base"] = vc.tracker.tracker2base.copy()
     robot = cell.model().name
     names = []
 
@@ -497,7 +507,7 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
 
     for which in ("before", "after"):
         if "pose" in tests:
-            store("pose", which, pose_log(r, which, n_cycles), "ISO 9283 pose test")
+            store("pose", which, pose_log(r, which, n_cycles, truth=truth), "ISO 9283 pose test")
         if "vap" in tests:
             store("vap", which, vap_log(r, which, n_cycles), "ISO 9283 vAP")
     if "settling" in tests:
@@ -511,3 +521,89 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
             store("drift", which, drift_log(cold, which, drift_hours * 3600.0, drift_interval_s,
                                             drift_group), "ISO 9283 drift from cold")
     return names
+
+
+SAMPLE_TESTS = ("pose", "vap", "drift")
+
+
+def write_sample(out_dir, seed: int = 7, collect_files=None) -> list:
+    """Regenerate ``sample_data/08_validate``: the logs a virtual ur10e cell (``seed``) exports.
+
+    A virtual cell is calibrated from the recorded Collect session (``collect_files``: role →
+    path, default ``sample_data/03_collect/`` or the older ``sample_data/ur10e_seed7_*.csv``)
+    through notebooks 03 and 04 (smoke sizes), the 08 programme is written (10 cycles) and run
+    (pose test at the four conditions, vAP, a 1 h drift from cold); the logs are copied to
+    ``out_dir`` with ``known_answer.json`` (AP_p, RP_l of the true target positions at the
+    reference condition, mm, in the calibration's base frame: not an input of any step).
+
+    Returns
+    -------
+    list of Path
+    """
+    import json
+    import shutil
+    import tempfile
+
+    from calibkit.cell import Cell
+    from calibkit.validate import calibration_from_cell, plan, write_programme
+    from calibkit.validate.programs import read_iso_test
+
+    root = Path(__file__).resolve().parents[3]
+    if collect_files is None:
+        d = root / "sample_data"
+        cands = [(d / "03_collect" / f"ur10e_seed{seed}_fit.csv",
+                  d / "03_collect" / f"ur10e_seed{seed}_holdout.csv"),
+                 (d / f"ur10e_seed{seed}_fit.csv", d / f"ur10e_seed{seed}_holdout.csv")]
+        fit, hold = next(c for c in cands if c[0].is_file())
+        collect_files = {"train": str(fit), "validation": str(hold)}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        cell = Cell.create(Path(tmp) / "cell", robot="ur10e", virtual_seed=seed)
+        calibrate_from_files(cell, collect_files, Path(tmp))
+        src = calibration_from_cell(cell)
+        write_programme(cell, plan(cell, src), src, 10)
+        truth = {}
+        names = produce(cell, tests=SAMPLE_TESTS, drift_hours=1.0, drift_interval_s=900.0,
+                        drift_group=3, truth=truth)
+        written = []
+        for n in names:
+            dst = out / Path(n).name
+            shutil.copyfile(cell.path / "raw" / n, dst)
+            written.append(dst)
+        M = src.result.instrument2base @ np.linalg.inv(truth["tracker2base"])
+        seq = iso9283.pose_sequence(10)
+        _, tab = read_iso_test(cell.step_dir(STEP) / "iso_test.csv")
+        cmd = tab[(tab.test == "pose") & (tab.load_pct == 100.0)][
+            ["smr_x", "smr_y", "smr_z"]].to_numpy(float)
+        known = {"seed": seed, "condition": "100% load, 100% speed", "n_cycles": 10,
+                 "frame": "the 04_identify calibration's base frame", "poses": {}}
+        for which in ("before", "after"):
+            tb = truth[which] @ M[:3, :3].T + M[:3, 3]
+            att = np.full((10, 5, 3), np.nan)
+            att[seq[:, 0], seq[:, 1]] = tb
+            known["poses"][which] = {
+                f"P{k + 1}": {"AP_p_mm": 1e3 * iso9283.pose_accuracy_ap(att[:, k], cmd[k])["AP_p"],
+                              "RP_l_mm": 1e3 * iso9283.pose_repeatability_rp(att[:, k])["RP_l"]}
+                for k in range(5)}
+        (out / "known_answer.json").write_text(json.dumps(known, indent=1) + "\n")
+        written.append(out / "known_answer.json")
+    return written
+
+
+def calibrate_from_files(cell, collect_files: dict, workdir) -> None:
+    """Notebooks 03 (with ``files``) and 04 on ``cell``, smoke sizes, auto-accepted."""
+    import nbformat
+
+    from calibkit.demo import execute_notebook
+
+    nbs = Path(__file__).resolve().parents[3] / "notebooks"
+    env = {"CALIBKIT_CELL": str(cell.path), "CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "1",
+           "CALIBKIT_CONFIRM": "all", "CALIBKIT_OPERATOR": "sample"}
+    nb = nbformat.read(nbs / "03_collect.ipynb", 4)
+    c = next(c for c in nb.cells if c.cell_type == "code" and "files = None" in c.source)
+    c.source = c.source.replace("files = None", f"files = {dict(collect_files)!r}", 1)
+    src = Path(workdir) / "03_collect.ipynb"
+    nbformat.write(nb, src)
+    execute_notebook(src, Path(workdir) / "03.out.ipynb", env=env, cwd=nbs)
+    execute_notebook(nbs / "04_identify.ipynb", Path(workdir) / "04.out.ipynb", env=env, cwd=nbs)
