@@ -142,7 +142,7 @@ def test_settling_scenario_matches_the_closed_form_of_one_joint():
     rec = W.settling_record(vc, q_from, q_to, 1.0, rated_speed=1.0, rated_accel=4.0, model=sm)
     assert np.isfinite(rec["points"]).all()
     k = vc.robot.stiffness[0]
-    M11 = V.settling._joint_inertia(vc.robot, vc.robot.actual())[0]
+    M11 = calibkit.sim.settling._joint_inertia(vc.robot, vc.robot.actual())[0]
     w = np.sqrt(k / M11)
     tool = vc.robot.true_tool2base(vc.robot.actual())[:3, 3]
     r = np.hypot(tool[0], tool[1])
