@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import calibkit
 from calibkit import iso9283, validate as V
@@ -329,6 +330,11 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
     assert not cell.has_result("08_validate")
 
     vc = collect.virtual_cell(cell)
+    # the engineer declares the SMR nest's axis on the tool (no 03 plan recorded it here)
+    cfg = yaml.safe_load((cell.path / "cell.yaml").read_text())
+    cfg["instruments"]["tracker"]["target_normal"] = vc.tracker.target2tool[:3, 2].tolist()
+    (cell.path / "cell.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    cell = Cell.open(cell.path)
     rng = np.random.default_rng(3)
     names = collect.measure_virtual(cell, {"train": vc.random_reachable_poses(30, rng=rng),
                                            "validation": vc.random_reachable_poses(15, rng=rng)},

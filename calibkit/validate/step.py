@@ -29,11 +29,17 @@ def plan(cell, source, workspace=None, target_normal=None):
     """The largest ISO test cube in the workspace of interest, facing the tracker (the
     calibration's registration), reachable on the nominal model (:func:`plan_test_cube`).
 
-    ``target_normal``: the SMR nest's axis on the tool (default cell.yaml
-    ``instruments.tracker.target_normal``, else tool z)."""
-    inst = (cell.instruments or {}).get("tracker", {})
-    normal = target_normal if target_normal is not None else inst.get("target_normal",
-                                                                       (0.0, 0.0, 1.0))
+    ``target_normal``: the SMR nest's axis on the tool (default: cell.yaml
+    ``instruments.tracker.target_normal``, else the one the Collect step planned with, else
+    tool z)."""
+    normal = target_normal
+    if normal is None:
+        normal = (cell.instruments or {}).get("tracker", {}).get("target_normal")
+    if normal is None and cell.has_result("03_collect"):
+        plan03 = cell.read_result("03_collect").data.get("plan") or {}
+        normal = (plan03.get("instrument") or {}).get("target_normal")
+    if normal is None:
+        normal = (0.0, 0.0, 1.0)
     res = source.result
     return plan_test_cube(cell.model(), res.instrument2base, res.target2tool[0],
                           workspace=workspace, target_normal=np.asarray(normal, float))
