@@ -91,7 +91,7 @@ def register_frames(ms: MeasurementSet, model, loss: str = "linear") -> dict:
 
     ms_m = MeasurementSet(list(model.joint_names), q, P, pose_ids=ms.pose_ids, source=ms.source)
     res = identify(model, ms_m, level="frames", robust=None if loss == "linear" else loss,
-                   weighting="uniform")
+                   weighting="uniform", check=False)  # finds the outliers: they are expected
     r = -res.residuals  # identify's residual is predicted − measured
     norm = np.linalg.norm(r, axis=2)
     return {"instrument2base": res.instrument2base, "target2tool": res.target2tool,

@@ -10,11 +10,13 @@ imports nothing from :mod:`calibkit.kinematics`: the dependency goes one way (ki
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 
 from calibkit.errors import ModelError
+from calibkit.urdf_check import check_urdf_tree, quiet_stderr
 
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
              "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
@@ -41,17 +43,24 @@ class PinocchioChain:
         self.pin = pin
         text = str(urdf)
         where = "URDF text" if text.lstrip().startswith("<") else text
+        noise: list = []  # pinocchio/urdfdom's own C++ stderr lines
         try:
             if text.lstrip().startswith("<"):
-                self.model = pin.buildModelFromXML(text)
+                check_urdf_tree(text, where)  # loops crash pinocchio: check the tree first
+                with quiet_stderr(noise):
+                    self.model = pin.buildModelFromXML(text)
             else:
                 if not Path(text).is_file():
                     raise ModelError("URDF file not found.", where=text)
-                self.model = pin.buildModelFromUrdf(text)
+                check_urdf_tree(read_urdf_text(text), where)
+                with quiet_stderr(noise):
+                    self.model = pin.buildModelFromUrdf(text)
         except ModelError:
             raise
         except Exception as e:  # pinocchio raises ValueError/RuntimeError with its own text
-            raise ModelError(f"pinocchio could not parse the URDF: {e}", where=where,
+            said = re.sub(r"\s*at line \d+ in \S+", "", " ".join(" ".join(noise).split()))[:300]
+            raise ModelError(f"pinocchio could not parse the URDF: {e}"
+                             + (f" (urdfdom: {said})" if said else ""), where=where,
                              fix="Check the file is a valid URDF (check_urdf from urdfdom).") from None
         self.where = where
         self.data = self.model.createData()
@@ -170,3 +179,12 @@ class PinocchioChain:
             dirs.append(M.rotation @ (local / np.linalg.norm(local)))
         tool = (base_inv * d.oMf[self.tool_fid]).homogeneous
         return np.array(points), np.array(dirs), tool, qp
+
+
+def read_urdf_text(path) -> str:
+    """The text of a URDF file, with a :class:`ModelError` when it cannot be read."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelError(f"The URDF cannot be read ({e.__class__.__name__}: {e}).", where=str(path),
+                         fix="Give a readable UTF-8 URDF file.") from None

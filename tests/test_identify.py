@@ -164,9 +164,10 @@ def test_joint_that_never_moved(ur10e, rigid_cell):
     _, tr, _ = rigid_cell
     q = tr.q.copy()
     q[:, 3] = 0.4
-    ms = MeasurementSet(tr.joint_names, q, tr.points)
-    r = identify(ur10e, ms, "full")
+    ms = MeasurementSet(tr.joint_names, q, tr.points)  # points of the moving joint: 130 mm
+    r = identify(ur10e, ms, "full", check=False)  # off, so the plausibility gate only warns
     assert any("wrist_1_joint never moved" in w for w in r.warnings)
+    assert any(w.startswith("implausible fit") for w in r.warnings)
     assert "wrist_1_joint.theta" in r.removed and "never moved" in r.removed["wrist_1_joint.theta"]
 
 

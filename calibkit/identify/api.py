@@ -11,6 +11,7 @@ import numpy as np
 from calibkit.errors import CalibkitError
 from calibkit.identify.checks import _check_data
 from calibkit.identify.levels import _model_unknowns
+from calibkit.identify.plausibility import check_plausible
 from calibkit.identify.problem import _Problem
 from calibkit.identify.result import IdentificationResult
 from calibkit.kinematics import KinematicModel
@@ -24,7 +25,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
              payload_kg: float = 0.0, payload_com=(0.0, 0.0, 0.0), compliance=None, outlier_sigma: float = 4.0,
              prior_std=None, weighting: str = "auto", orientation: bool | None = None,
              instrument2base=None, params=None, select: str | None = "auto",
-             _nominal_for_gravity=None) -> IdentificationResult:
+             check: bool = True, _nominal_for_gravity=None) -> IdentificationResult:
     """Identify a calibrated kinematic model from measured static poses.
 
     Parameters
@@ -76,6 +77,11 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         ``"auto"`` (default): PRESS when there are fewer than 20 poses per candidate
         parameter and no ``prior_std``; with more, every identifiable parameter is estimated
         well and the selection would only cost time.
+    check : bool
+        Plausibility gates at the end (:mod:`calibkit.identify.plausibility`): a residual far
+        above or below the instrument's σ, a workspace in the wrong unit, parameters moved by
+        centimetres or degrees raise a :class:`~calibkit.errors.DataError` naming the likely
+        cause; False: recorded in ``result.warnings`` instead.
 
     Returns
     -------
@@ -128,5 +134,6 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
                        outlier_sigma=outlier_sigma, payload_kg=payload_kg,
                        payload_com=payload_com, nfev=nfev, status=status, warnings=warnings,
                        selection=selection)
+    check_plausible(model, ms, result, check)
     result.solve_seconds = time.perf_counter() - t_start
     return result

@@ -40,8 +40,8 @@ def identify_and_evaluate(model: KinematicModel, train: MeasurementSet,
         frames-only registration on the training set), ``warnings``, ``outliers``.
     """
     res = identify(model, train, level, **kw)
-    nominal = identify(model, train, "frames", **{k: v for k, v in kw.items()
-                                                 if k in ("payload_kg", "payload_com", "weighting")})
+    nominal = identify(model, train, "frames", check=False, **{
+        k: v for k, v in kw.items() if k in ("payload_kg", "payload_com", "weighting")})
     out = res.summary()
     name = train.source or "train"
     out["sets"] = {name: dict(res.train, role="train")}

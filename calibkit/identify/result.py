@@ -95,7 +95,7 @@ class IdentificationResult:
         if reregister:
             res = identify(self.model, ms, level="frames", compliance=self.compliance,
                            payload_kg=self.payload_kg, payload_com=self.payload_com,
-                           _nominal_for_gravity=self.nominal)
+                           check=False, _nominal_for_gravity=self.nominal)
         err = res.predict_points(ms.q) - ms.points
         out = position_error_stats(err[:, 0])
         if ms.n_points > 1:

@@ -26,6 +26,10 @@ def format_table(report: dict) -> str:
                          f"{s['rms_mm_all_points']:>9.3f}")
     for w in report.get("warnings", []):
         lines.append(f"warning: {w}")
+    out = report.get("outliers") or []
+    if out:  # named here, not only in the JSON
+        lines.append(f"outliers ({len(out)} poses; pose id: residual mm): " + ", ".join(
+            f"{o['pose']}: {o['residual_mm']:.2f}" for o in out[:20]) + (" …" if len(out) > 20 else ""))
     return "\n".join(lines)
 
 

@@ -71,6 +71,19 @@ def _isotropic(table, cols, factor) -> np.ndarray:
     return np.linalg.norm(s, axis=1) / np.sqrt(3.0) * factor
 
 
+def _check_rotations_deg(rot_deg, where) -> None:
+    """Orientations in rad where deg is expected: every angle of a varied pose set within ±π
+    (a real set's degrees reach tens of degrees; radians never pass π)."""
+    a = np.abs(rot_deg[np.isfinite(rot_deg).all(axis=1)])
+    if len(a) >= 10 and a.max() <= np.pi + 1e-6 and np.ptp(rot_deg[np.isfinite(rot_deg)]) > 0.5:
+        raise DataError(
+            f"Every orientation angle of {ROT_COLS} is within ±π ({a.max():.4g} at most) over "
+            f"{len(a)} poses: they look like radians, while the IPA format has degrees (fitted "
+            "as degrees they wreck the position fit).",
+            where=f"{where}, columns {ROT_COLS}",
+            fix="Convert the three columns to degrees (× 180/π) before importing the file.")
+
+
 def _timestamp_note(table) -> str:
     if "Timestamp" not in table.df.columns:
         return "no Timestamp column"
@@ -135,6 +148,7 @@ def read_ipa(path, encoding: str = "utf-8") -> tuple[pd.DataFrame, MeasurementSe
         raise DataError(f"Orientation angle {np.nanmax(np.abs(rot_deg[big[0]])):.6g}° is "
                         "beyond ±360°.", where=f"{where}, {table.row_text(big[0])}, "
                         f"columns {ROT_COLS}", fix="Correct that row; angles are in degrees.")
+    _check_rotations_deg(rot_deg, where)
     rotations = rotation_from_euler(rot_deg, EULER_CONVENTION, "deg", where)
     point_std = rotation_std = temperature = None
     if all(c in df.columns for c in POINT_STD_COLS):
