@@ -39,6 +39,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 import yaml
 
+from calibkit import seal
 from calibkit.errors import CellError
 
 SCHEMA = "calibkit.result/1"
@@ -150,8 +151,11 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, mode: int = 0o644) 
         ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as e:  # a file in the way, a read-only folder, a full disk
+        raise _write_error(path, e) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -159,11 +163,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, mode: int = 0o644) 
             os.fsync(f.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError):
+            raise _write_error(path, e) from None
         raise
     try:  # make the rename itself durable
         dfd = os.open(path.parent, os.O_RDONLY)
@@ -174,6 +180,20 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, mode: int = 0o644) 
     except OSError:
         pass
     return path
+
+
+class CellWriteError(CellError, OSError):
+    """A file of the cell (or an output the user named) cannot be written; still an OSError
+    for callers that catch those."""
+
+
+def _write_error(path: Path, e: OSError) -> CellError:
+    why = ("it is a folder" if path.is_dir() else "a file is in the way of its folder"
+           if isinstance(e, (NotADirectoryError, FileExistsError)) else
+           "the folder is read-only" if isinstance(e, PermissionError) else e.strerror or str(e))
+    return CellWriteError(f"Cannot write {path.name}: {why}.", where=str(path),
+                     fix="choose a file path in a folder you can write to (check its "
+                         "permissions and free space).")
 
 
 def to_jsonable(obj: Any, where: str = "value") -> Any:
@@ -284,6 +304,19 @@ def _check_raw_name(name: str) -> str:
     return name
 
 
+def _is_partial_cell(path: Path) -> bool:
+    """What an interrupted :meth:`Cell.create` leaves: no cell.yaml, its three folders, nothing
+    in raw/ and steps/, only the model copy in config/ (and temporary files)."""
+    if (path / "cell.yaml").exists() or not (path / "config").is_dir():
+        return False
+    names = {p.name for p in path.iterdir() if not (p.name.startswith(".cell.yaml.")
+                                                     and p.name.endswith(".tmp"))}
+    if not names <= {"config", "raw", "steps"}:
+        return False
+    return not any(p.is_file() for sub in ("raw", "steps") for p in (path / sub).rglob("*")) and \
+        len([p for p in (path / "config").iterdir()]) <= 2
+
+
 class Cell:
     """A cell folder. Create one with :meth:`Cell.create`, open one with :meth:`Cell.open`."""
 
@@ -327,12 +360,22 @@ class Cell:
             if not path.is_dir():
                 raise CellError("A file is in the way of the new cell folder.", where=str(path),
                                 fix="choose another path.")
-            if (path / "cell.yaml").exists():
+            partial = _is_partial_cell(path)
+            if (path / "cell.yaml").exists() or partial:
                 if not overwrite:
-                    raise CellError("A cell already exists here.", where=str(path),
+                    raise CellError("A cell already exists here." if not partial else
+                                    "An interrupted `calibkit new` left a partial cell here.",
+                                    where=str(path),
                                     fix="open it (Cell.open, `calibkit status`) or pass "
-                                        "overwrite=True (--force) to replace it.")
-                shutil.rmtree(path)
+                                        "overwrite=True (--force) to replace it." if not partial
+                                    else "pass overwrite=True (--force) to create it again.")
+                try:
+                    shutil.rmtree(path)
+                except OSError as e:
+                    raise CellError(f"Cannot replace the cell: {e.strerror} ({e.filename}).",
+                                    where=str(path), fix="make the folder writable (or choose "
+                                    "another path); nothing was changed if it is read-only."
+                                    ) from None
             elif any(path.iterdir()):
                 raise CellError("The folder is not empty and is not a cell.", where=str(path),
                                 fix="choose a new or empty folder.")
@@ -377,15 +420,26 @@ class Cell:
             raise CellError("Cell folder not found.", where=str(path), fix=fix)
         if not yml.is_file():
             raise CellError("Not a cell folder (no cell.yaml).", where=str(path), fix=fix)
+        # a broken cell.yaml of a real cell: never suggest `new` (with --force it deletes raw/)
+        by_hand = ("fix the file by hand (or restore it from a backup); do not recreate the "
+                   "cell: `calibkit new --force` would delete its raw data.")
         try:
             config = yaml.safe_load(yml.read_text(encoding="utf-8"))
         except (yaml.YAMLError, UnicodeDecodeError) as e:
-            raise CellError(f"cell.yaml is not valid YAML ({e}).", where=str(yml),
-                            fix="fix the file by hand, or " + fix) from None
+            mark = getattr(e, "problem_mark", None)
+            at = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            what = " ".join(str(getattr(e, "problem", None) or e).split())
+            raise CellError(f"cell.yaml is not valid YAML: {what}.", where=f"{yml}{at}",
+                            fix=by_hand) from None
         if not (isinstance(config, dict) and isinstance(config.get("robot"), dict)
                 and isinstance(config["robot"].get("source"), str)):
             raise CellError("cell.yaml has no robot model (robot: {source: ...}).", where=str(yml),
-                            fix="fix the file by hand, or " + fix)
+                            fix=by_hand)
+        v = config.get("virtual")
+        if v is not None and not (isinstance(v, dict) and isinstance(v.get("seed", 0), int)
+                                  and not isinstance(v.get("seed", 0), bool)):
+            raise CellError(f"cell.yaml's virtual section {v!r} is malformed: the seed must be "
+                            "a whole number.", where=f"{yml}, virtual.seed", fix=by_hand)
         return cls(path, config)
 
     def __repr__(self) -> str:
@@ -620,7 +674,8 @@ class Cell:
 
     def write_result(self, step: str, summary: Mapping, data: Mapping | None = None,
                      arrays: Mapping[str, Any] | None = None, inputs: Iterable[str] = (),
-                     upstream=None, parameters: Mapping | None = None) -> Path:
+                     upstream=None, parameters: Mapping | None = None,
+                     exports: Mapping[str, bytes] | None = None) -> Path:
         """Write a step's result atomically, with provenance.
 
         Parameters
@@ -640,6 +695,10 @@ class Cell:
             Passing the :class:`Result` objects actually read records exactly the version used.
         parameters : dict, optional
             The parameters the step ran with.
+        exports : dict of str to bytes, optional
+            Files the step exports beside its result (e.g. ``calibrated.urdf``), committed
+            together with result.json and the arrays (:func:`calibkit.seal.commit`: all or
+            none, sealed with their sha256 in ``seal.json``).
 
         Returns
         -------
@@ -667,7 +726,7 @@ class Cell:
                                  "inputs": {n: self.raw_sha256(n) for n in inputs},
                                  "upstream": up_sha, "model": self.model_sha256(),
                                  "parameters": to_jsonable(dict(parameters or {}), "parameters")}}
-        keep = None
+        keep, files = None, {str(k): bytes(v) for k, v in (exports or {}).items()}
         if arrays:
             arrs = {}
             for k, v in arrays.items():
@@ -682,18 +741,19 @@ class Cell:
             blob = buf.getvalue()
             digest = sha256_bytes(blob)
             keep = f"arrays.{digest[:12]}.npz"
-            atomic_write_bytes(d / keep, blob)
+            files[keep] = blob
             record["arrays"] = {"file": keep, "sha256": digest}
-        path = atomic_write_json(d / "result.json", record)
-        for old in d.glob("arrays.*.npz"):  # only now is the previous arrays file unreferenced
-            if old.name != keep:
-                old.unlink(missing_ok=True)
-        return path
+        text = json.dumps(to_jsonable(record), indent=2, ensure_ascii=False, allow_nan=False)
+        files["result.json"] = (text + "\n").encode("utf-8")
+        # all outputs at once; the previous arrays file goes only once unreferenced
+        seal.commit(d, files, remove=[p.name for p in d.glob("arrays.*.npz") if p.name != keep])
+        return d / "result.json"
 
     def read_result(self, step: str) -> Result:
         """Read and validate a step's result (schema, step name, JSON, arrays hash)."""
         path = self._result_path(step)
         fix = f"re-run {notebook_for(step)} to write it again."
+        seal.recover(path.parent)  # finish an interrupted commit of the step's outputs
         if not path.exists():
             raise CellError(f"Step {step} has not been run.", where=str(path),
                             fix=f"run {notebook_for(step)}.")
@@ -727,6 +787,7 @@ class Cell:
             if sha256_file(arrays_file) != arr.get("sha256"):
                 raise CellError("The arrays file does not match the sha256 in result.json "
                                 "(modified or corrupted).", where=str(arrays_file), fix=fix)
+        seal.check(path.parent, step)  # result.json, arrays and exports as the step wrote them
         return Result(step, rec["summary"], rec["data"], rec["provenance"], path,
                       sha256_bytes(blob), arrays_file)
 
@@ -741,7 +802,9 @@ class Cell:
         try:
             res = self.read_result(step)
         except CellError as e:
-            memo[step] = StepStatus(step, "stale", {}, f"result unreadable ({e.what.rstrip('.')})")
+            why = e.what.rstrip('.')
+            memo[step] = StepStatus(step, "stale", {}, why if why.startswith("Tampered") else
+                                    f"result unreadable ({why})")
             return memo[step]
         prov, reasons = res.provenance, []
         recorded = prov.get("upstream") or {}
@@ -762,7 +825,10 @@ class Cell:
                 reasons.append(f"raw file {name} is missing")
             elif index[name]["sha256"] != sha:
                 reasons.append(f"raw file {name} changed since {step} ran")
-        if prov.get("model") not in (None, self.model_sha256()):
+        reasons += seal.input_problems(self, prov)  # edited in place since it was stored
+        if seal.model_problem(self):
+            reasons.append(seal.model_problem(self))
+        elif prov.get("model") not in (None, self.model_sha256()):
             reasons.append(f"the robot model in cell.yaml changed since {step} ran")
         memo[step] = StepStatus(step, "stale" if reasons else "done", res.summary,
                                 "; ".join(reasons) or None, prov.get("created"))

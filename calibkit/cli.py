@@ -140,6 +140,10 @@ def format_status(cell) -> str:
     if cell.scenario:
         kind += f", training scenario {cell.scenario}"
     lines = [f"cell {cell.name} ({cell.robot['source']}, {kind}): {cell.path}", ""]
+    from calibkit.seal import model_problem
+
+    if model_problem(cell):  # said once, above the table, not only as each step's reason
+        lines.insert(1, f"warning: {model_problem(cell)}")
     w = max(len(r.step) for r in rows)
     lines.append(f"{'step':<{w}}  {'state':<7}  headline")
     for r in rows:
@@ -291,6 +295,14 @@ def _identify(args: argparse.Namespace) -> int:
     from calibkit.kinematics import load_model
 
     joints = [j.strip() for j in args.joints.split(",")] if args.joints else None
+    levels = [lv.strip() for lv in args.level.split(",") if lv.strip()]
+    if not levels:
+        raise CalibkitError(f"--level {args.level!r} names no identification level.",
+                            where="command line, --level", fix="Use frames, offsets, full or full+compliance (or several, "
+                                "comma-separated).")
+    if not (args.payload_kg >= 0 and args.payload_kg < 1e4):  # also refuses nan
+        raise CalibkitError(f"--payload-kg {args.payload_kg} is not a payload mass.",
+                            where="command line, --payload-kg", fix="Give the payload in kg, 0 or more (0 = none).")
     model = load_model(args.model, base_frame=args.base_frame, tool_frame=args.tool_frame,
                        joints=joints)
 
@@ -301,7 +313,6 @@ def _identify(args: argparse.Namespace) -> int:
 
     train = read(args.data)
     evals = {Path(p).name: read(p) for p in args.eval}
-    levels = [lv.strip() for lv in args.level.split(",") if lv.strip()]
     reports = {}
     for level in levels:
         _, report = identify_and_evaluate(model, train, evals, level=level,

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from calibkit import seal
 from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 
@@ -86,10 +87,8 @@ def write(cell, run_out: dict) -> Path:
     lv = run_out["chosen"]
     res = run_out["results"][lv]
     rep = run_out["reports"][lv]
-    step_dir = cell.step_dir(STEP)
-    step_dir.mkdir(parents=True, exist_ok=True)
-    res.model.to_urdf(step_dir / MODEL_URDF)
-    res.model.to_mdh(step_dir / MODEL_MDH)
+    # the exports are committed together with result.json (calibkit.seal: all or none)
+    exports = seal.render({MODEL_URDF: res.model.to_urdf, MODEL_MDH: res.model.to_mdh})
     val = rep["sets"].get("validation", {})
     nominal_val = rep["nominal_sets"].get("validation", {})
     goal = float(cell.tolerances.get("accuracy_goal_mm", 0.2))
@@ -118,7 +117,7 @@ def write(cell, run_out: dict) -> Path:
         "files": {"urdf": MODEL_URDF, "mdh": MODEL_MDH},
     }
     return cell.write_result(STEP, summary, data=data,
-                             arrays={"residuals_m": res.residuals},
+                             arrays={"residuals_m": res.residuals}, exports=exports,
                              parameters={"level": lv, "payload_kg": run_out["payload_kg"]})
 
 

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
+from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_data
 from calibkit.identify.levels import _model_unknowns
 from calibkit.identify.plausibility import check_plausible
@@ -89,6 +89,9 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     """
     t_start = time.perf_counter()
     _check_data(model, ms)
+    if not (np.isfinite(payload_kg) and payload_kg >= 0):
+        raise DataError(f"The declared payload {payload_kg} kg is not a mass.",
+                        where="payload_kg", fix="Give the payload in kg, 0 or more.")
     nominal = _nominal_for_gravity or model
     moved = np.ptp(ms.q, axis=0)
     warnings = [f"joint {j.name} never moved (range {mv:.2e}): its parameters are unobservable "
