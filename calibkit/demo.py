@@ -96,7 +96,6 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
         the cell (index and first lines of its source) and the error.
     """
     import nbformat
-    from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
 
     path = Path(path)
@@ -119,10 +118,13 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
             config = Config({"KernelManager": {"transport_encryption": "auto"}})
     except ImportError:  # pragma: no cover
         pass
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                            resources={"metadata": {"path": str(run_dir)}},
-                            allow_errors=False, record_timing=True,
-                            **({"config": config} if config is not None else {}))
+    from calibkit.watchdog import Watchdog, WatchedClient
+
+    def _client(nb):
+        return WatchedClient(nb, timeout=timeout, kernel_name="python3",
+                             resources={"metadata": {"path": str(run_dir)}},
+                             allow_errors=False, record_timing=True,
+                             **({"config": config} if config is not None else {}))
 
     def _write():
         if out_path is not None:
@@ -132,12 +134,12 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
             nbformat.write(nb, tmp)
             os.replace(tmp, out)
 
-    try:
-        client.execute(env=kernel_env, cwd=str(run_dir))
-    except (CellExecutionError, CellTimeoutError, DeadKernelError) as exc:
+    def _fail(exc, dog):
         _write()
         found = _failing_cell(nb)
-        if isinstance(exc, CellExecutionError):
+        if dog.fired:
+            err = f"stalled twice ({dog.message})"
+        elif isinstance(exc, CellExecutionError):
             err = f"{exc.ename}: {exc.evalue}"
         elif isinstance(exc, CellTimeoutError):
             err = f"a cell ran longer than {timeout} s"
@@ -151,6 +153,21 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
         fix = (f"open {path} in Jupyter (`make lab`) and run it to see the full traceback"
                + (f"; the executed copy is {out_path}" if out_path is not None else "") + ".")
         raise CalibkitError(f"Notebook {path.name} failed: {err}", where=where, fix=fix) from exc
+
+    for attempt in (1, 2):  # a stalled kernel (watchdog) is restarted once
+        client = _client(nb)
+        dog = Watchdog(client, path.name)
+        try:
+            with dog:
+                client.execute(env=kernel_env, cwd=str(run_dir))
+            break
+        except (CellExecutionError, CellTimeoutError, DeadKernelError) as exc:
+            if dog.fired and attempt == 1:
+                print(f"\n  watchdog: {dog.message}; restarting the kernel once", file=sys.stderr,
+                      flush=True)
+                nb = nbformat.read(path, as_version=4)
+                continue
+            _fail(exc, dog)
     _write()
     return nb
 

@@ -239,3 +239,303 @@ def test_class2_urdfdom_noise_silenced(public_datasets, tmp_path, capfd):
         load_model(str(p), tool_frame="tool0")
     assert "hinge" in str(e.value)
     assert "Error:" not in capfd.readouterr().err
+
+
+# ---- 3. tracebacks and 4. silent acceptance on the CLI and the cell -----------------------
+def _cli_error(capsys, argv, *words):
+    rc = cli(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, (rc, err)
+    assert err.startswith("error: ") and "Traceback" not in err, err
+    for w in words:
+        assert w.lower() in err.lower(), (w, err)
+    return err
+
+
+@pytest.mark.parametrize("where", ["folder", "under_file", "read_only"])
+def test_class3_json_output_unwritable(public_datasets, tmp_path, capsys, monkeypatch, where):
+    """--json onto a folder / under a file / into a read-only folder: a CellError, exit 2."""
+    (tmp_path / "afile").write_text("x")
+    target = {"folder": tmp_path, "under_file": tmp_path / "afile" / "out.json",
+              "read_only": tmp_path / "ro" / "out.json"}[where]
+    if where == "read_only":
+        (tmp_path / "ro").mkdir()
+        import tempfile
+
+        def denied(*a, **k):  # root ignores chmod: refuse like a read-only folder does
+            raise PermissionError(13, "Permission denied")
+        monkeypatch.setattr(tempfile, "mkstemp", denied)
+    word = {"folder": "is a folder", "under_file": "in the way", "read_only": "read-only"}[where]
+    _cli_error(capsys, ["identify", "--model", "ur10", "--data", str(public_datasets / IPA_D),
+                        "--level", "frames", "--json", str(target)], word, "What to do")
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["--level", ","], ["--level", "names no identification level"]),
+    (["--payload-kg", "nan"], ["--payload-kg", "not a payload"]),
+    (["--payload-kg", "-50"], ["--payload-kg", "not a payload"]),
+])
+def test_class4_identify_options_refused(public_datasets, capsys, argv, words):
+    """`--level ,` exited 0 with nothing fitted; nan / negative payloads were accepted."""
+    _cli_error(capsys, ["identify", "--model", "ur10", "--data", str(public_datasets / IPA_D),
+                        *argv], *words)
+
+
+def test_class4_payload_refused_by_the_api():
+    from calibkit.identify import identify
+    from calibkit.kinematics import load_model
+    from calibkit.measurements import MeasurementSet
+
+    m = load_model("ur10e")
+    q = np.random.default_rng(0).uniform(-1, 1, (30, 6))
+    ms = MeasurementSet(m.joint_names, q, m.fk(q)[:, :3, 3])
+    for bad in (float("nan"), -50.0):
+        with pytest.raises(DataError) as e:
+            identify(m, ms, "frames", payload_kg=bad)
+        _assert_clear(e.value, "payload")
+
+
+def test_class3_new_force_on_read_only_cell(tmp_path, capsys, monkeypatch):
+    """`new --force` on a cell that cannot be deleted: a CellError, the cell untouched."""
+    from calibkit.cell import Cell
+
+    Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=1)
+    import shutil
+
+    def denied(path, *a, **k):
+        raise PermissionError(13, "Permission denied", str(path))
+    monkeypatch.setattr(shutil, "rmtree", denied)
+    _cli_error(capsys, ["new", str(tmp_path / "c"), "--robot", "ur10e", "--force"],
+               "Cannot replace the cell", "writable")
+    assert Cell.open(tmp_path / "c").virtual_seed == 1
+
+
+def _cell(tmp_path, **kw):
+    from calibkit.cell import Cell
+
+    return Cell.create(tmp_path / "cell", **({"robot": "ur10e"} | kw))
+
+
+@pytest.mark.parametrize("text,words", [
+    ("seed", ["seed must be a whole number", "virtual.seed"]),
+    ("yaml", ["cell.yaml", "line", "column"]),
+    ("robot", ["no robot model"]),
+])
+def test_class3_broken_cell_yaml(tmp_path, capsys, text, words):
+    """seed: abc (was a ValueError traceback); YAML errors name the file and line (not
+    <unicode string>); the fix on a real cell never suggests `calibkit new`."""
+    c = _cell(tmp_path)
+    c.store_raw("collect/train.csv", b"x\n")
+    y = c.path / "cell.yaml"
+    body = y.read_text()
+    y.write_text({"seed": body.replace("virtual: null", "virtual:\n  seed: abc"),
+                  "yaml": body + "\n  : : [\n", "robot": "name: x\n"}[text])
+    err = _cli_error(capsys, ["status", str(c.path)], *words)
+    assert "<unicode string>" not in err and "new --virtual" not in err and "--force" in err
+    assert "delete" in err  # says why not to recreate the cell
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_class4_status_says_model_file_is_gone(public_datasets, tmp_path):
+    """`calibkit status` names the missing model file (before: nothing)."""
+    from calibkit.cli import format_status
+
+    c = _cell(tmp_path, robot=None, model_file=public_datasets / "kinova-gen3/gen3_nominal.yaml")
+    c.write_result("03_collect", {"n_poses": 3})
+    (c.path / c.robot["source"]).unlink()
+    text = format_status(c)
+    assert "gen3_nominal.yaml" in text and "missing" in text, text
+    row = {r.step: r for r in c.status()}["03_collect"]
+    assert row.state == "stale" and "missing" in row.reason
+
+
+# ---- 5. tamper evidence -------------------------------------------------------------------
+EXPORTS = {"calibrated.urdf": b"<robot name='x'/>\n", "calibrated_mdh.yaml": b"joints: []\n"}
+
+
+def _chain(c):
+    import stat
+
+    raw = c.store_raw("03_collect/poses/train.csv", b"q1,x\n0.1,2.0\n")
+    c.write_result("03_collect", {"n_poses": 1}, inputs=["03_collect/poses/train.csv"])
+    c.write_result("04_identify", {"validation_rms_mm": 0.1, "meets_goal": True},
+                   arrays={"r": np.zeros(3)}, exports=EXPORTS)
+    os.chmod(raw, stat.S_IWUSR | stat.S_IRUSR)
+    return raw
+
+
+def test_class5_clean_chain_is_done(tmp_path):
+    c = _cell(tmp_path)
+    _chain(c)
+    states = {r.step: r.state for r in c.status()}
+    assert states["03_collect"] == "done" and states["04_identify"] == "done"
+    seal = json.loads((c.path / "steps/04_identify/seal.json").read_text())
+    assert set(seal["files"]) >= {"result.json", "calibrated.urdf", "calibrated_mdh.yaml"}
+
+
+def test_class5_raw_file_edited_in_place(tmp_path, capsys):
+    """A raw file edited in place kept its steps 'done': now stale, naming the file."""
+    c = _cell(tmp_path)
+    raw = _chain(c)
+    raw.write_bytes(b"q1,x\n0.1,2.5\n")
+    row = {r.step: r for r in c.status()}
+    assert row["03_collect"].state == "stale"
+    assert "raw/03_collect/poses/train.csv was edited" in row["03_collect"].reason
+    assert row["04_identify"].state == "stale"  # downstream follows
+    assert cli(["status", str(c.path)]) == 0
+    assert "was edited" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["result.json", "calibrated_mdh.yaml", "calibrated.urdf"])
+def test_class5_step_output_edited(tmp_path, name):
+    """A hand-edited result.json / export: read_result refuses naming the file; status says
+    tampered; the report does not show it as a result (no PASS)."""
+    from calibkit.cell import CellError
+
+    c = _cell(tmp_path)
+    _chain(c)
+    p = c.path / "steps/04_identify" / name
+    if name == "result.json":
+        rec = json.loads(p.read_text())
+        rec["summary"]["validation_rms_mm"] = 0.01
+        p.write_text(json.dumps(rec))
+    else:
+        p.write_bytes(p.read_bytes() + b"# edited\n")
+    with pytest.raises(CellError) as e:
+        c.read_result("04_identify")
+    _assert_clear(e.value, f"steps/04_identify/{name} was changed", "re-run")
+    row = {r.step: r for r in c.status()}["04_identify"]
+    assert row.state == "stale" and row.reason.startswith("Tampered") and name in row.reason
+
+
+def test_class5_tampered_result_in_report(tmp_path):
+    from calibkit.report import build_report
+
+    c = _cell(tmp_path)
+    _chain(c)
+    p = c.path / "steps/04_identify/result.json"
+    p.write_text(p.read_text().replace('"meets_goal": true', '"meets_goal": false'))
+    pdf = build_report(c, date="2025-01-01")
+    text = subprocess.run(["pdftotext", str(pdf), "-"], capture_output=True, text=True).stdout \
+        if Path("/usr/bin/pdftotext").exists() else None
+    if text is not None:
+        assert "Tampered" in " ".join(text.split())
+
+
+# ---- 6. atomicity: kill -9 during write_result with exports and during new ---------------
+_SLOW = """
+import os, sys, time
+import calibkit.cell as cm
+_aw, _rep = cm.atomic_write_bytes, os.replace
+def slow_aw(*a, **k):
+    time.sleep(0.01); r = _aw(*a, **k); time.sleep(0.01); return r
+def slow_rep(*a, **k):
+    time.sleep(0.01); return _rep(*a, **k)
+cm.atomic_write_bytes, os.replace = slow_aw, slow_rep
+"""
+_WRITER = _SLOW + """
+import numpy as np
+c = cm.Cell.open(sys.argv[1])
+print("ready", flush=True)
+for v in range(1, 10000):
+    c.write_result("04_identify", {"v": v}, arrays={"r": np.full(50, v)},
+                   exports={"calibrated.urdf": f"<robot v='{v}'/>".encode(),
+                            "calibrated_mdh.yaml": f"v: {v}\\n".encode()})
+"""
+_NEW = _SLOW + """
+print("ready", flush=True)
+cm.Cell.create(sys.argv[1], robot=None, model_file=sys.argv[2], overwrite=True)
+"""
+
+
+def _kill_at(script, args, delay):
+    p = subprocess.Popen([sys.executable, "-c", script, *args], stdout=subprocess.PIPE,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert p.stdout.readline().strip() == b"ready"
+    time.sleep(delay)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+
+
+def test_class6_kill9_during_write_result_with_exports(tmp_path):
+    """Killed at random points: result, arrays and both exports always belong together."""
+    from calibkit.seal import verify
+
+    c = _cell(tmp_path)
+    c.write_result("03_collect", {"n_poses": 1})
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(12):
+        _kill_at(_WRITER, [str(c.path)], float(rng.uniform(0.0, 0.4)))
+        if not c.has_result("04_identify"):
+            continue
+        res = c.read_result("04_identify")  # rolls an interrupted commit forward
+        v = res.summary["v"]
+        d = c.path / "steps/04_identify"
+        assert (d / "calibrated.urdf").read_text() == f"<robot v='{v}'/>"
+        assert (d / "calibrated_mdh.yaml").read_text() == f"v: {v}\n"
+        assert float(res.arrays["r"][0]) == v
+        assert verify(d) == []
+        seen.add(v)
+    assert seen, "never killed after a first commit"
+    c.write_result("04_identify", {"v": 0}, exports=EXPORTS)  # the next write cleans up
+    left = [p.name for p in (c.path / "steps/04_identify").iterdir() if p.name.startswith(".")]
+    assert left == [], left
+
+
+def test_class6_kill9_during_new_is_recoverable(public_datasets, tmp_path):
+    """`calibkit new` killed at random points: the folder is a cell or a partial one that
+    `new --force` replaces."""
+    from calibkit.cell import Cell
+
+    model = public_datasets / "kinova-gen3/gen3_nominal.yaml"
+    rng = np.random.default_rng(2)
+    for k in range(8):
+        path = tmp_path / f"c{k}"
+        _kill_at(_NEW, [str(path), str(model)], float(rng.uniform(0.0, 0.12)))
+        if (path / "cell.yaml").exists():
+            Cell.open(path)
+        c = Cell.create(path, robot=None, model_file=model, overwrite=True)
+        assert Cell.open(c.path).robot["source"] == "config/gen3_nominal.yaml"
+        assert not [p for p in path.rglob(".*")], "temporary files left"
+
+
+# ---- 8. the demo stall: a watchdog names an idle kernel and restarts it once -------------
+def _notebook(path, sources):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(s) for s in sources]
+    nbformat.write(nb, path)
+    return path
+
+
+def test_class8_idle_kernel_restarted_once(tmp_path, monkeypatch):
+    """A kernel idle on a cell (no message, no CPU) is killed within seconds and the notebook
+    re-run once; the run goes on."""
+    import calibkit.watchdog as wd
+    from calibkit.demo import execute_notebook
+
+    monkeypatch.setattr(wd, "IDLE_S", 3.0)
+    marker = tmp_path / "stalled-once"
+    nb = _notebook(tmp_path / "01_x.ipynb", [
+        "import pathlib, time\nm = pathlib.Path(%r)" % str(marker),
+        "if not m.exists():\n    m.touch()\n    time.sleep(120)",
+        "x = 1"])
+    t0 = time.monotonic()
+    out = execute_notebook(nb, tmp_path / "out.ipynb")
+    assert time.monotonic() - t0 < 60
+    assert out.cells[2].get("execution_count") is not None
+
+
+def test_class8_stall_twice_fails_naming_cell(tmp_path, monkeypatch):
+    import calibkit.watchdog as wd
+    from calibkit.demo import execute_notebook
+
+    monkeypatch.setattr(wd, "IDLE_S", 3.0)
+    nb = _notebook(tmp_path / "02_y.ipynb", ["x = 1", "import time\ntime.sleep(120)"])
+    t0 = time.monotonic()
+    with pytest.raises(CalibkitError) as e:
+        execute_notebook(nb, tmp_path / "out.ipynb")
+    assert time.monotonic() - t0 < 90
+    _assert_clear(e.value, "02_y.ipynb", "stalled twice", "cell 1", "idle")
