@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit.cell_config import accuracy_goal_mm
+from calibkit import seal
 from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 from calibkit.identify.choice import choose_level, describe_choice
@@ -113,16 +114,17 @@ def write(cell, run_out: dict) -> Path:
     lv = run_out["chosen"]
     res = run_out["results"][lv]
     rep = run_out["reports"][lv]
-    step_dir = cell.step_dir(STEP)
-    step_dir.mkdir(parents=True, exist_ok=True)
-    # a model from the user's URDF: the calibrated values written back into a copy of it
+    # a model from the user's URDF: the calibrated values written back into a copy of it;
+    # the exports are committed together with result.json (calibkit.seal: all or none)
     own = bool((getattr(res.model, "urdf_origin", None) or {}).get("source"))
-    res.model.to_urdf(step_dir / MODEL_URDF, target2tool=res.target2tool[0] if own else None)
-    res.model.to_mdh(step_dir / MODEL_MDH)
+    writers = {MODEL_URDF: lambda p: res.model.to_urdf(p, target2tool=res.target2tool[0] if own
+                                                        else None),
+               MODEL_MDH: res.model.to_mdh}
     files = {"urdf": MODEL_URDF, "mdh": MODEL_MDH}
     if own:
-        res.model.to_corrections_yaml(step_dir / MODEL_CORRECTIONS)
+        writers[MODEL_CORRECTIONS] = res.model.to_corrections_yaml
         files["corrections"] = MODEL_CORRECTIONS
+    exports = seal.render(writers)
     val = rep["sets"].get("validation", {})
     nominal_val = rep["nominal_sets"].get("validation", {})
     goal = accuracy_goal_mm(cell)
@@ -155,7 +157,7 @@ def write(cell, run_out: dict) -> Path:
         "gravity_model": gravity_model(res.nominal) if res.compliance is not None else None,
     }
     return cell.write_result(STEP, summary, data=data,
-                             arrays={"residuals_m": res.residuals},
+                             arrays={"residuals_m": res.residuals}, exports=exports,
                              parameters={"level": lv, "payload_kg": run_out["payload_kg"]})
 
 
