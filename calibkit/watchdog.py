@@ -37,7 +37,8 @@ class WatchedClient(NotebookClient):
         self.cell_source = ""
         self.cell_started = 0.0
         self.on_cell_execute = self._cell_execute
-        self.on_cell_complete = self._cell_complete
+        # nbclient's on_cell_complete fires when the request is *sent*; on_cell_executed on reply
+        self.on_cell_executed = self._cell_complete
 
     def _cell_execute(self, cell, cell_index, **_):
         self.cell_index, self.cell_source = cell_index, cell.get("source", "")

@@ -177,7 +177,7 @@ def test_import_detects_images_and_pose_file(tmp_path):
 
 # ------------------------------------------------------------------------------- the cell
 def _truth(seed=7):
-    from calibkit.collect import virtual_cell
+    from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.sim.camera import make_rig
 
     vc = Cell.create(Path(__import__("tempfile").mkdtemp()) / "v", robot="ur10e",

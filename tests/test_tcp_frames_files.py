@@ -134,6 +134,9 @@ def test_real_cell_imports_the_sample_and_runs_the_notebook(tmp_path):
     # the nominal model (no 04_identify here): its frames are as good as the robot, ~1 mm
     cfg["tolerances"] = {**(cfg.get("tolerances") or {}), "tcp_tol_mm": 0.3,
                          "frame_tol_mm": 2.0}
+    # the tracker's data sheet (a real cell's cell.yaml starts with these blank)
+    cfg["instruments"] = {"tracker": {"kind": "laser_tracker", "mpe_um": 15.0,
+                                      "mpe_um_per_m": 6.0}}
     (cell.path / "cell.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     for f in sorted(SAMPLE.glob("*.csv")):
         if f.name == "touch_plan.csv":

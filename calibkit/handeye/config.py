@@ -100,12 +100,12 @@ def set_handeye(cell, board=None, setup: str | None = None) -> None:
     yml = cell.path / "cell.yaml"
     config = yaml.safe_load(yml.read_text(encoding="utf-8")) or {}
     he = dict(config.get("handeye") or {})
-    if board is not None and "board" not in he:
+    if board is not None and he.get("board") is None:
         he["board"] = {"squares_x": int(board.squares_x), "squares_y": int(board.squares_y),
                        "square_mm": round(board.square_length * 1e3, 6),
                        "marker_mm": round(board.marker_length * 1e3, 6),
                        "dictionary": board.dictionary}
-    if setup is not None and "setup" not in he:
+    if setup is not None and he.get("setup") is None:
         he["setup"] = setup
     config["handeye"] = he
     atomic_write_bytes(yml, yaml.safe_dump(config, sort_keys=False, allow_unicode=True).encode())

@@ -179,9 +179,9 @@ def _table2world(P: np.ndarray) -> np.ndarray:
 
 
 def _tracker_sigma(cell, range_m: float = 3.0) -> float:
-    trk = (cell.instruments or {}).get("tracker") or {}
-    mpe = (float(trk.get("mpe_um", 15.0)) + float(trk.get("mpe_um_per_m", 6.0)) * range_m) * 1e-6
-    return mpe / (2.0 * np.sqrt(3.0))
+    from calibkit.cell_config import instrument_sigma_m
+
+    return instrument_sigma_m(cell, range_m, STEP)
 
 
 def _frame_groups(r) -> dict:

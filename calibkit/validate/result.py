@@ -42,10 +42,10 @@ NOTES = [
 def instrument_sigma(cell, plan: CubePlan, instrument2base) -> float:
     """The tracker's stated σ per axis at the cube centre, m: MPE / (2√3) with the cell's
     ``instruments.tracker`` MPE (the error model of :mod:`calibkit.sim.tracker`)."""
-    inst = (cell.instruments or {}).get("tracker", {})
+    from calibkit.cell_config import instrument_sigma_m
+
     r = float(np.linalg.norm(plan.cube.centre - np.asarray(instrument2base, float)[:3, 3]))
-    mpe = (float(inst.get("mpe_um", 15.0)) + float(inst.get("mpe_um_per_m", 6.0)) * r) * 1e-6
-    return mpe / (2.0 * np.sqrt(3.0))
+    return instrument_sigma_m(cell, r, "08_validate")
 
 
 @dataclass

@@ -480,7 +480,7 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
     list of str
         The raw names stored.
     """
-    from calibkit.collect import virtual_cell
+    from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.inputs import store_input
     from calibkit.io.iso_log import iso_log_text
     from calibkit.validate.programs import ISO_TEST, read_iso_test
