@@ -241,7 +241,7 @@ def test_unknown_source_and_garbage_urdf(tmp_path):
         load_model("ur11")
     p = tmp_path / "x.urdf"
     p.write_text("<robot><link></robot>")
-    with pytest.raises(calibkit.ModelError, match="could not parse"):
+    with pytest.raises(calibkit.ModelError, match="not well-formed XML"):
         load_model(p)
 
 
