@@ -451,7 +451,8 @@ class Cell:
                             fix=by_hand)
         v = config.get("virtual")
         if v is not None and not (isinstance(v, dict) and isinstance(v.get("seed", 0), int)
-                                  and not isinstance(v.get("seed", 0), bool)):
+                                  and not isinstance(v.get("seed", 0), bool)
+                                  and isinstance(v.get("sealed", ""), str)):
             raise CellError(f"cell.yaml's virtual section {v!r} is malformed: the seed must be "
                             "a whole number.", where=f"{yml}, virtual.seed", fix=by_hand)
         return cls(path, config)
@@ -471,13 +472,25 @@ class Cell:
 
     @property
     def virtual_seed(self) -> int | None:
-        """Seed of the virtual cell, or None for a real cell."""
+        """Seed of the virtual cell, or None for a real cell (a course cell's sealed seed is
+        unsealed with the course key: :mod:`calibkit.course.key`)."""
         v = self.config.get("virtual")
+        if isinstance(v, dict) and "sealed" in v:
+            from calibkit.course.key import sealed_payload
+
+            return int(sealed_payload(self)["seed"])
         return int(v["seed"]) if isinstance(v, dict) and "seed" in v else None
 
     @property
+    def sealed(self) -> bool:
+        """A training course's cell: its seed and faults are sealed (never shown)."""
+        v = self.config.get("virtual")
+        return isinstance(v, dict) and "sealed" in v
+
+    @property
     def scenario(self) -> str | None:
-        """Training scenario of a virtual cell (see :mod:`calibkit.scenarios`), or None."""
+        """Training scenario of a virtual cell (see :mod:`calibkit.scenarios`), or None (also
+        for a course cell, whose faults are sealed)."""
         v = self.config.get("virtual")
         return v.get("scenario") if isinstance(v, dict) else None
 
@@ -536,6 +549,10 @@ class Cell:
             from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
 
             out = declared_tool(self.virtual_seed)
+            if self.sealed:  # a course fault's wrong declaration reads like the real one
+                from calibkit.scenarios import sealed_declarations
+
+                out.update(sealed_declarations(self))
         out.update(given)
         if given:
             out["source"] = "cell.yaml"

@@ -12,6 +12,9 @@
     calibkit report CELL [--out FILE] [--date YYYY-MM-DD]
     calibkit demo [--out DIR] [--smoke]
     calibkit new CELL --robot ur10e --scenario NAME      (a training cell with a deliberate fault)
+    calibkit course new COURSE --trainees N [--faults none,one,two|NAME,...] [--seed S]
+    calibkit course grade COURSE [--out DIR]
+    calibkit findings CELL STEP --saw TEXT --cause KEY --action TEXT
     calibkit sample-data [--out sample_data/03_collect] [--seed 7]
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
@@ -198,6 +201,8 @@ def format_status(cell) -> str:
     inputs.load_all()
     rows = cell.status()
     kind = f"virtual, seed {cell.virtual_seed}" if cell.virtual_seed is not None else "real cell"
+    if cell.sealed:  # a course cell: its seed and faults stay sealed
+        kind = "virtual, training course"
     if cell.scenario:
         kind += f", training scenario {cell.scenario}"
     lines = [f"cell {cell.name} ({cell.robot['source']}, {kind}): {cell.path}", ""]
@@ -318,6 +323,35 @@ def _demo(args: argparse.Namespace) -> int:
 
     run_demo(Path(args.out), smoke=args.smoke)  # prints where the notebooks and PDF are
     return 0
+
+
+# ---- course (training courses: calibkit/course/cli.py) ---------------------------------------
+def _configure_course(p: argparse.ArgumentParser) -> None:
+    from calibkit.course.cli import configure
+
+    configure(p)
+
+
+@subcommand("course", "a training course: trainee cells with sealed faults, grading",
+            _configure_course)
+def _course(args: argparse.Namespace) -> int:
+    from calibkit.course.cli import run
+
+    return run(args)
+
+
+def _configure_findings(p: argparse.ArgumentParser) -> None:
+    from calibkit.course.cli import configure_findings
+
+    configure_findings(p)
+
+
+@subcommand("findings", "record a step's findings (what looked wrong, cause, action)",
+            _configure_findings)
+def _findings(args: argparse.Namespace) -> int:
+    from calibkit.course.cli import run_findings
+
+    return run_findings(args)
 
 
 # ---- main -----------------------------------------------------------------------------------

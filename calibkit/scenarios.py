@@ -30,6 +30,18 @@ Scenarios
     Hand-eye views taken by turning the last joint only: rotations about one axis.
 ``tracker_bumped``
     Someone knocks the tracker tripod 1 min into the measurement session: it moves 1 mm.
+``wrong_zero``
+    One joint's encoder zero is off (the joint and the angle are the fault's size).
+
+Sizes
+-----
+A training course (:mod:`calibkit.course`) draws a size per trainee (:attr:`Scenario.draw`:
+the wrong zero's joint and angle, the declared TCP's error, the declared payload's error, the
+tracker's displacement) and seals the faults in the trainee's cell (``virtual: {sealed: …}``);
+:func:`faults_of` returns them with their sizes, :func:`apply_to_vcell` applies them to the
+virtual robot and :func:`sealed_declarations` gives the wrong declarations as the cell's own
+(``Cell.declared_tool``), so nothing the trainee sees names a scenario. ``calibkit new
+--scenario NAME`` keeps the fixed sizes above and records the name in clear.
 """
 
 from __future__ import annotations
@@ -42,7 +54,8 @@ import numpy as np
 from calibkit.errors import CellError, DataError
 
 __all__ = ["Scenario", "SCENARIOS", "apply_scenario", "scenario_of", "open_virtual_cell",
-           "apply_to_vcell", "notebook_parameters", "single_axis_views", "bump_tracker"]
+           "apply_to_vcell", "notebook_parameters", "single_axis_views", "bump_tracker",
+           "faults_of", "draw_params", "describe_fault", "sealed_declarations"]
 
 
 @dataclass(frozen=True)
@@ -61,9 +74,17 @@ class Scenario:
     remedy : str
         What a commissioning engineer does about it.
     apply : callable or None
-        ``apply(vcell)`` changes the virtual cell's truth (None: only declared inputs change).
+        ``apply(vcell, **size)`` changes the virtual cell's truth (None: only declared inputs
+        change); without a size, the fixed one of the scenario.
     parameters : dict step -> dict
         Notebook parameter overrides per step: what the engineer declares or plans wrongly.
+    cause : str
+        The cause a trainee's finding names for it (:data:`calibkit.course.findings.CAUSES`).
+    draw : callable or None
+        ``draw(rng) -> size`` (dict of JSON numbers): a size for one trainee (None: no size).
+    declares : callable or None
+        ``declares(size, seed) -> dict``: the wrong tool declarations (``tcp_xyz_mm``,
+        ``mass_kg``, ``com_mm``) of a course cell with this fault, given its size.
     """
 
     name: str
@@ -73,6 +94,9 @@ class Scenario:
     remedy: str
     apply: Callable[[Any], None] | None = None
     parameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    cause: str = ""
+    draw: Callable[[np.random.Generator], dict] | None = None
+    declares: Callable[[dict, int], dict] | None = None
 
 
 def _events(vcell) -> list:
@@ -87,7 +111,8 @@ def _events(vcell) -> list:
 MOTOR_SWAP_SHIFT_RAD = float(np.deg2rad(0.2))
 
 
-def _motor_swap_j3(vcell, shift_rad: float = MOTOR_SWAP_SHIFT_RAD) -> None:
+def _motor_swap_j3(vcell, shift_rad: float = MOTOR_SWAP_SHIFT_RAD, joint: int = 2,
+                   name: str = "motor_swap_j3") -> None:
     """A mastered robot whose joint 3 encoder zero is then off by ``shift_rad``.
 
     The robot was mastered (every encoder-zero error 0: the state the reference marks leave),
@@ -95,10 +120,55 @@ def _motor_swap_j3(vcell, shift_rad: float = MOTOR_SWAP_SHIFT_RAD) -> None:
     event, so the mastering step's own replay never undoes or doubles it.
     """
     z = np.zeros_like(vcell.robot.zero_offsets)
-    z[2] = float(shift_rad)
+    z[int(joint)] = float(shift_rad)
     vcell.robot.zero_offsets = z
-    _events(vcell).append({"kind": "scenario", "name": "motor_swap_j3",
-                           "joint": vcell.joint_names[2], "shift_rad": float(shift_rad)})
+    _events(vcell).append({"kind": "scenario", "name": name,
+                           "joint": vcell.joint_names[int(joint)], "shift_rad": float(shift_rad)})
+
+
+def _wrong_zero(vcell, joint: int = 2, shift_deg: float = 0.2) -> None:
+    """Joint ``joint`` (0-based) of a mastered robot has its encoder zero off by ``shift_deg``."""
+    _motor_swap_j3(vcell, np.deg2rad(shift_deg), joint=joint, name="wrong_zero")
+
+
+def _draw_wrong_zero(rng) -> dict:
+    return {"joint": int(rng.integers(0, 6)),
+            "shift_deg": round(float(rng.choice([-1, 1]) * rng.uniform(0.08, 0.4)), 3)}
+
+
+def _unit(rng) -> np.ndarray:
+    d = rng.normal(size=3)
+    return d / np.linalg.norm(d)
+
+
+def _draw_bad_tcp(rng) -> dict:
+    return {"offset_mm": np.round(_unit(rng) * rng.uniform(2.5, 6.0), 1).tolist()}
+
+
+def _declares_bad_tcp(size: dict, seed: int) -> dict:
+    from calibkit.sim.tool import TCP_XYZ_MM  # lazy: only a virtual cell's truth needs it
+
+    off = size.get("offset_mm", (3.0, -2.0, 3.0))
+    return {"tcp_xyz_mm": np.round(np.asarray(TCP_XYZ_MM) + off, 2).tolist()}
+
+
+def _draw_wrong_payload(rng) -> dict:
+    return {"mass_error_kg": round(float(rng.choice([-1, 1]) * rng.uniform(1.5, 4.0)), 1),
+            "com_error_mm": np.round(_unit(rng) * rng.uniform(10.0, 40.0), 0).tolist()}
+
+
+def _declares_wrong_payload(size: dict, seed: int) -> dict:
+    from calibkit.sim.tool import demo_tool  # lazy: only a virtual cell's truth needs it
+
+    tool = demo_tool(seed)
+    if "mass_error_kg" not in size:
+        return {"mass_kg": 3.0, "com_mm": [0.0, 0.0, 50.0]}
+    return {"mass_kg": round(max(float(tool["mass_kg"]) + size["mass_error_kg"], 0.5), 1),
+            "com_mm": np.round(np.asarray(tool["com"]) * 1e3 + size["com_error_mm"], 0).tolist()}
+
+
+def _draw_tracker_bumped(rng) -> dict:
+    return {"bump_mm": np.round(_unit(rng) * rng.uniform(0.6, 1.5), 2).tolist()}
 
 
 def _cold_robot(vcell) -> None:
@@ -158,8 +228,11 @@ def bump_tracker(vcell, at_s: float, translation_m=(0.0006, -0.0005, 0.0006),
 TRACKER_BUMP_AT_S = 2 * 3600.0 + 60.0
 
 
-def _tracker_bumped(vcell) -> None:
-    bump_tracker(vcell, TRACKER_BUMP_AT_S)
+def _tracker_bumped(vcell, bump_mm=None) -> None:
+    if bump_mm is None:
+        bump_tracker(vcell, TRACKER_BUMP_AT_S)
+    else:
+        bump_tracker(vcell, TRACKER_BUMP_AT_S, translation_m=np.asarray(bump_mm, float) * 1e-3)
 
 
 def single_axis_views(model, q_ref, n: int = 12, span_deg: float = 120.0) -> np.ndarray:
@@ -199,7 +272,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "0.2° and ~2 mm at the tool; the other joints are within 0.02°.",
         "Re-master joint 3 (enter the correction, or redo the OEM mastering with the reference "
         "cartridge), check the marks again, then redo every step measured since the swap.",
-        apply=_motor_swap_j3),
+        apply=_motor_swap_j3, cause="joint_zero"),
     Scenario(
         "cold_robot",
         "The warm-up program was not run (or the controller was rebooted): the arm is at its "
@@ -210,7 +283,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "tolerance. If the trainee goes on anyway, the model identified cold misses the warm "
         "robot's hold-out poses in 08 validate (several times the warm result).",
         "Run the warm-up program until the verdict is warm (typically 1–2 τ), then collect.",
-        apply=_cold_robot),
+        apply=_cold_robot, cause="not_warm"),
     Scenario(
         "bad_tcp",
         "The TCP typed in from the tool drawing is off by (3, −2, 3) mm from the tool that is "
@@ -220,7 +293,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "several mm) and it differs from the TCP fitted from the touches by many σ.",
         "Use the fitted TCP (or fix the drawing), enter it in the controller, and re-teach the "
         "frames that were taught with the wrong TCP.",
-        parameters={"05_tcp_frames": {"cad_xyz_mm": list(BAD_TCP_XYZ_MM)}}),
+        parameters={"05_tcp_frames": {"cad_xyz_mm": list(BAD_TCP_XYZ_MM)}},
+        cause="tcp_declared", draw=_draw_bad_tcp, declares=_declares_bad_tcp),
     Scenario(
         "wrong_payload",
         "The payload declared in the controller (3 kg at 50 mm) is not the tool mounted "
@@ -231,7 +305,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "costs') shows the sag left uncompensated (tens of µm on this stiff arm — the bigger "
         "costs are feed-forward torques and a blinded or tripping collision detection).",
         "Declare the identified payload (the step prints the KUKA / ABB / UR values).",
-        parameters={"06_payload": {"declared_mass_kg": 3.0, "declared_com_mm": (0.0, 0.0, 50.0)}}),
+        parameters={"06_payload": {"declared_mass_kg": 3.0, "declared_com_mm": (0.0, 0.0, 50.0)}},
+        cause="payload_declared", draw=_draw_wrong_payload, declares=_declares_wrong_payload),
     Scenario(
         "handeye_no_rotation",
         "The hand-eye views were taken by turning the last joint only: every motion rotates the "
@@ -240,7 +315,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "The motion diagnostic says 'single_axis': the rotation of cam2flange about that axis "
         "and its translation along it are not observable; calibrate_handeye refuses to solve.",
         "Take new views that tilt the camera by ≥ 20° about at least two different axes.",
-        parameters={"07_handeye": {"views": "single_axis"}}),
+        parameters={"07_handeye": {"views": "single_axis"}}, cause="handeye_views"),
     Scenario(
         "tracker_bumped",
         "Someone knocks the tracker tripod 1 min into the measurement session (cell time "
@@ -253,7 +328,17 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "Re-measure the session from a stable tracker (check the tracker's drift nests, or "
         "re-measure the first pose at the end); never mix data from two tracker stations "
         "without re-registering.",
-        apply=_tracker_bumped),
+        apply=_tracker_bumped, cause="tracker_moved", draw=_draw_tracker_bumped),
+    Scenario(
+        "wrong_zero",
+        "One joint's encoder zero is off (a motor or encoder replaced, a battery lost, a "
+        "crash): a drawn joint and angle (0.08–0.4°), every reading plausible.",
+        "01_master",
+        "The reference-mark check fails on that joint only, with a correction of the drawn "
+        "angle; the other joints are within 0.02°.",
+        "Correct the joint's zero (enter the correction or redo the OEM mastering), check the "
+        "marks again, then redo every step measured with the wrong zero.",
+        apply=_wrong_zero, cause="joint_zero", draw=_draw_wrong_zero),
 )}
 
 
@@ -314,11 +399,55 @@ def scenario_of(cell) -> Scenario | None:
     return None if name is None else _check_name(name)
 
 
-def apply_to_vcell(cell, vcell):
-    """Apply the cell's scenario (if any) to a freshly built virtual cell; returns ``vcell``."""
+def faults_of(cell) -> list[tuple[Scenario, dict]]:
+    """The cell's faults with their sizes: a course cell's sealed ones (unsealed with the course
+    key), else the ``cell.yaml`` scenario at its fixed size, else none."""
+    if getattr(cell, "sealed", False):
+        from calibkit.course.key import sealed_payload
+
+        return [(_check_name(f["name"]), dict(f.get("size") or {}))
+                for f in sealed_payload(cell)["faults"]]
     sc = scenario_of(cell)
-    if sc is not None and sc.apply is not None:
-        sc.apply(vcell)
+    return [] if sc is None else [(sc, {})]
+
+
+def draw_params(name: str, rng: np.random.Generator) -> dict:
+    """A size of fault ``name`` for one trainee ({} for a fault without a size)."""
+    sc = _check_name(name)
+    return sc.draw(rng) if sc.draw is not None else {}
+
+
+def describe_fault(name: str, size: Mapping | None = None) -> str:
+    """One line for the trainer: the fault and its size."""
+    size = dict(size or {})
+    if name in ("wrong_zero",) and size:
+        return (f"{name}: joint {size['joint'] + 1} zero off by {size['shift_deg']:+.3f}°")
+    if name == "bad_tcp" and size:
+        off = np.asarray(size["offset_mm"])
+        return f"{name}: declared TCP off by {np.round(off, 1).tolist()} mm ({np.linalg.norm(off):.1f} mm)"
+    if name == "wrong_payload" and size:
+        return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
+                f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
+    if name == "tracker_bumped" and size:
+        return f"{name}: tracker moved {np.linalg.norm(size['bump_mm']):.2f} mm mid-session"
+    return name
+
+
+def sealed_declarations(cell) -> dict:
+    """The wrong tool declarations (``tcp_xyz_mm``, ``mass_kg``, ``com_mm``) of a course cell's
+    faults ({} if none): ``Cell.declared_tool`` shows them as the cell's own."""
+    out: dict = {}
+    for sc, size in faults_of(cell):
+        if sc.declares is not None:
+            out.update(sc.declares(size, cell.virtual_seed))
+    return out
+
+
+def apply_to_vcell(cell, vcell):
+    """Apply the cell's faults (if any) to a freshly built virtual cell; returns ``vcell``."""
+    for sc, size in faults_of(cell):
+        if sc.apply is not None:
+            sc.apply(vcell, **size)
     return vcell
 
 
@@ -336,6 +465,14 @@ def open_virtual_cell(cell, **kwargs):
 
 
 def notebook_parameters(cell, step: str) -> dict:
-    """Notebook parameter overrides of the cell's scenario for ``step`` ({} if none)."""
-    sc = scenario_of(cell)
-    return dict(sc.parameters.get(step, {})) if sc is not None else {}
+    """Notebook parameter overrides of the cell's scenario for ``step`` ({} if none).
+
+    A course cell's declarations come through ``Cell.declared_tool`` instead (so the notebook
+    does not say "training scenario"); only what the virtual operator plans (the hand-eye
+    views) is returned for it.
+    """
+    out: dict = {}
+    for sc, _ in faults_of(cell):
+        if not (getattr(cell, "sealed", False) and sc.declares is not None):
+            out.update(sc.parameters.get(step, {}))
+    return out

@@ -535,7 +535,7 @@ class Checklist:
 
     # ---- the gate -----------------------------------------------------------------------
     def accept(self, write: Callable[[], Any], verdicts: Mapping[str, bool] | None = None,
-               label: str = "Accept", **facts) -> "Gate":
+               label: str = "Accept", findings=None, **facts) -> "Gate":
         """The Accept gate: a button enabled only when the checklist is complete and every
         verdict is true; clicking it calls ``write()`` (which writes the result).
 
@@ -547,6 +547,10 @@ class Checklist:
             The step's own verdicts ({"mastered": True, ...}).
         label : str
             Button text.
+        findings : dict or str, optional
+            The engineer's findings (what looked wrong; suspected cause; action taken:
+            :func:`calibkit.course.findings.parse`), written with the result
+            (``steps/<step>/findings.json``) when it is accepted.
         facts : keyword arguments
             Passed to :meth:`update` first.
 
@@ -558,6 +562,15 @@ class Checklist:
         """
         if facts:
             self.update(**facts)
+        if findings is not None:  # checked now, written with the result
+            from calibkit.course import findings as _findings
+
+            parsed, inner = _findings.parse(findings), write
+
+            def write():
+                value = inner()
+                _findings.record(self.cell, self.step, parsed)
+                return value
         gate = Gate(self, write, dict(verdicts or {}), label)
         self._gates.append(gate)
         gate._refresh()

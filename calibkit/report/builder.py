@@ -50,8 +50,9 @@ def _cover(cell: Cell, date: str, version: str) -> str:
     site = cell.config.get("site") or {}
     fields = [("Customer", site.get("customer")), ("Robot serial number", site.get("robot_serial")),
               ("Operator", site.get("operator"))]
-    seed = cell.virtual_seed
-    kind = "real cell" if seed is None else f"virtual cell (calibkit.sim, seed {seed})"
+    seed = None if cell.sealed else cell.virtual_seed
+    kind = ("virtual cell (calibkit.sim, training course)" if cell.sealed else
+            "real cell" if seed is None else f"virtual cell (calibkit.sim, seed {seed})")
     farg = ", ".join(f"({typst_str(k)}, {f'[{escape(v)}]' if v else 'none'})" for k, v in fields)
     return (f"#cover(title: [Robot calibration report], name: [{escape(cell.name)}], "
             f"robot: [{escape(_robot_text(cell))}], kind: [{escape(kind)}], "
