@@ -40,7 +40,7 @@ def faulted(model, name, seed=SEED, **kw):
 def test_every_scenario_is_complete():
     steps = {"01_master", "02_warmup", "03_collect", "04_identify", "05_tcp_frames",
              "06_payload", "07_handeye", "08_validate"}
-    assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload",
+    assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload", "wrong_zero",
                               "handeye_no_rotation", "tracker_bumped"}
     for name, sc in SCENARIOS.items():
         assert sc.name == name and sc.step in steps

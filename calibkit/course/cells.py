@@ -83,7 +83,8 @@ def draw_faults(rng: np.random.Generator, n_faults: int, pool: list[str]) -> lis
 
 
 def new_course(course: str | os.PathLike, trainees: int | list[str], faults=None,
-               seed: int | None = None, robot: str = "ur10e", force: bool = False) -> dict:
+               seed: int | None = None, robot: str = "ur10e", force: bool = False,
+               robot_seeds: list[int] | None = None) -> dict:
     """Create a course: a sealed virtual cell per trainee, the course key and the answer key.
 
     Parameters
@@ -101,6 +102,9 @@ def new_course(course: str | os.PathLike, trainees: int | list[str], faults=None
         Built-in robot of every cell.
     force : bool
         Replace an existing course folder's trainee cells and keys.
+    robot_seeds : list of int, optional
+        The trainees' robots (virtual cell seeds, one per trainee, e.g. robots the trainer has
+        run through once); default drawn (:func:`~calibkit.workflow.virtual.truth.usable_seed`).
 
     Returns
     -------
@@ -124,7 +128,18 @@ def new_course(course: str | os.PathLike, trainees: int | list[str], faults=None
     counts, pool = parse_faults(faults)
     seed = int(np.random.SeedSequence().entropy % 2**31) if seed is None else int(seed)
     rng = np.random.default_rng([seed, 2020])
-    robot_seeds = rng.choice(np.arange(100, 100000), size=len(names), replace=False)
+    from calibkit.workflow.virtual.truth import usable_seed
+
+    if robot_seeds is not None:
+        robot_seeds = [int(x) for x in robot_seeds]
+        if len(robot_seeds) != len(names) or len(set(robot_seeds)) != len(names):
+            raise DataError(f"{len(robot_seeds)} robot seeds for {len(names)} trainees.",
+                            where="--robot-seeds", fix="give one distinct seed per trainee.")
+    robot_seeds = list(robot_seeds or [])
+    while len(robot_seeds) < len(names):  # a tracker placed within reach (see usable_seed)
+        s = int(rng.integers(100, 100000))
+        if s not in robot_seeds and usable_seed(robot, s):
+            robot_seeds.append(s)
     dealt = [counts[i % len(counts)] for i in range(len(names))]
     dealt = [int(x) for x in rng.permutation(dealt)]
     key = new_key()

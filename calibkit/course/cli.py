@@ -26,6 +26,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "(default none,one,two from every scenario; docs/training.md)")
     n.add_argument("--seed", type=int, help="seed of the draw (default random)")
     n.add_argument("--robot", default="ur10e", help="built-in robot (default ur10e)")
+    n.add_argument("--robot-seeds", help="comma-separated virtual robot seeds, one per trainee "
+                   "(default drawn)")
     n.add_argument("--force", action="store_true", help="start an existing course again")
     g = sub.add_parser("grade", help="grade every trainee against the key and the truth")
     g.add_argument("course", help="course folder")
@@ -41,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
         t = args.trainees.strip()
         trainees = int(t) if t.isdigit() else [x.strip() for x in t.split(",") if x.strip()]
         key = new_course(args.course, trainees, faults=args.faults, seed=args.seed,
-                         robot=args.robot, force=args.force)
+                         robot=args.robot, force=args.force,
+                         robot_seeds=_ints(args.robot_seeds, "--robot-seeds"))
         n = {k: sum(len(e["faults"]) == k for e in key["trainees"]) for k in (0, 1, 2)}
         print(f"course {key['course']}: {len(key['trainees'])} trainee cells in "
               f"{args.course}/trainees/ ({n[0]} fault-free, {n[1]} with one fault, {n[2]} "
@@ -65,6 +68,16 @@ def run(args: argparse.Namespace) -> int:
     raise DataError("calibkit course needs an action.", where="command line",
                     fix="`calibkit course new COURSE --trainees N` or `calibkit course grade "
                         "COURSE`.")
+
+
+def _ints(text, flag):
+    if not text:
+        return None
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise DataError(f"{flag} {text!r} is not comma-separated whole numbers.",
+                        where="command line", fix=f"e.g. {flag} 7,11,23.") from None
 
 
 def configure_findings(p: argparse.ArgumentParser) -> None:

@@ -140,19 +140,11 @@ def find_key(cell_path: str | os.PathLike) -> bytes:
                         "(COURSE/trainer/course.key).")
 
 
-_CACHE: dict = {}
-
-
 def sealed_payload(cell) -> dict | None:
     """The unsealed payload (``seed``, ``faults``, ``trainee``) of a course cell, or None for a
-    cell that is not sealed. Cached per token."""
+    cell that is not sealed (the key is looked up on every call: a few µs)."""
     v = cell.config.get("virtual")
     token = v.get("sealed") if isinstance(v, dict) else None
     if token is None:
         return None
-    env = os.environ.get(KEY_ENV, "")
-    hit = _CACHE.get((token, env))
-    if hit is None:
-        hit = _CACHE[(token, env)] = unseal(token, find_key(cell.path),
-                                            where=f"{cell.path / 'cell.yaml'}, virtual.sealed")
-    return hit
+    return unseal(token, find_key(cell.path), where=f"{cell.path / 'cell.yaml'}, virtual.sealed")

@@ -101,3 +101,20 @@ def cell_truth(cell) -> dict:
         out["cam2flange"] = np.asarray(rig.X_true, float)
         out["setup"] = setup
     return out
+
+
+#: Largest tracker-to-base distance of a course cell, m: the tracker placed as the guide says
+#: (within ~3 m of the robot), so that its MPE at the farthest target stays 10× below the
+#: accuracy goal (the 03 collect checklist's instrument check).
+MAX_TRACKER_DISTANCE_M = 3.0
+
+
+def usable_seed(robot: str, seed: int) -> bool:
+    """Whether the virtual cell of ``seed`` places its tracker within
+    :data:`MAX_TRACKER_DISTANCE_M` of the robot base (``calibkit course new`` draws seeds
+    until one is)."""
+    from calibkit.kinematics import load_model
+    from calibkit.sim import VirtualCell
+
+    v = VirtualCell(load_model(robot), seed=int(seed))
+    return float(np.linalg.norm(v.tracker.tracker2base[:3, 3])) <= MAX_TRACKER_DISTANCE_M
