@@ -32,6 +32,8 @@ Scenarios
     Someone knocks the tracker tripod 1 min into the measurement session: it moves 1 mm.
 ``wrong_zero``
     One joint's encoder zero is off (the joint and the angle are the fault's size).
+``loose_target``
+    The SMR nest is loose: the target slips ~1 mm on the tool mid-session.
 
 Sizes
 -----
@@ -165,6 +167,49 @@ def _declares_wrong_payload(size: dict, seed: int) -> dict:
         return {"mass_kg": 3.0, "com_mm": [0.0, 0.0, 50.0]}
     return {"mass_kg": round(max(float(tool["mass_kg"]) + size["mass_error_kg"], 0.5), 1),
             "com_mm": np.round(np.asarray(tool["com"]) * 1e3 + size["com_error_mm"], 0).tolist()}
+
+
+def slip_target(vcell, at_s: float, translation_m=(0.0004, -0.0003, 0.0005)) -> None:
+    """The SMR nest slips on the tool at cell time ``at_s``: ``target2tool`` moves once by
+    ``translation_m`` (tool frame, m), unnoticed by anyone.
+
+    Parameters
+    ----------
+    vcell : calibkit.sim.VirtualCell
+    at_s : float
+        Cell time of the slip, s.
+    translation_m : (3,) array_like
+        The target's displacement in the tool frame, m.
+    """
+    tr = vcell.tracker
+    measure = tr.measure
+    state = {"slipped": False}
+    shift = np.asarray(translation_m, float).reshape(3)
+
+    def slipped_measure(target2base, *args, **kwargs):
+        if not state["slipped"] and vcell.time_s >= at_s:
+            old = tr.target2tool.copy()
+            tr.target2tool = old.copy()
+            tr.target2tool[:3, 3] = old[:3, 3] + shift
+            state["slipped"] = True
+            _events(vcell).append({"kind": "scenario", "name": "loose_target",
+                                   "t_s": float(vcell.time_s), "translation_m": shift.tolist()})
+        if state["slipped"]:  # this pose's target too (computed with the nest as it was)
+            T = np.array(target2base, float)
+            T[..., :3, 3] = T[..., :3, 3] + T[..., :3, :3] @ shift
+            target2base = T
+        return measure(target2base, *args, **kwargs)
+
+    tr.measure = slipped_measure
+
+
+def _loose_target(vcell, slip_mm=None) -> None:
+    slip = (0.4, -0.3, 0.5) if slip_mm is None else slip_mm
+    slip_target(vcell, TRACKER_BUMP_AT_S, np.asarray(slip, float) * 1e-3)
+
+
+def _draw_loose_target(rng) -> dict:
+    return {"slip_mm": np.round(_unit(rng) * rng.uniform(0.5, 1.2), 2).tolist()}
 
 
 def _draw_tracker_bumped(rng) -> dict:
@@ -339,6 +384,17 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "Correct the joint's zero (enter the correction or redo the OEM mastering), check the "
         "marks again, then redo every step measured with the wrong zero.",
         apply=_wrong_zero, cause="joint_zero", draw=_draw_wrong_zero),
+    Scenario(
+        "loose_target",
+        "The SMR nest on the tool is loose: 1 min into the measurement session the target "
+        "slips by ~0.7 mm on the tool (a drawn 0.5–1.2 mm in a course), and nobody notices.",
+        "04_identify",
+        "One robot with one target offset cannot explain the poses before and after the slip: "
+        "the fit residual is many times the instrument's noise, with no single outlier; the "
+        "residuals against the time column jump at the slip.",
+        "Tighten the nest (check it by hand: a loose SMR turns), then re-measure the session; "
+        "in the field, re-measure the first pose at the end of a session.",
+        apply=_loose_target, cause="target_moved", draw=_draw_loose_target),
 )}
 
 
@@ -428,6 +484,8 @@ def describe_fault(name: str, size: Mapping | None = None) -> str:
     if name == "wrong_payload" and size:
         return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
                 f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
+    if name == "loose_target" and size:
+        return f"{name}: SMR slipped {np.linalg.norm(size['slip_mm']):.2f} mm on the tool"
     if name == "tracker_bumped" and size:
         return f"{name}: tracker moved {np.linalg.norm(size['bump_mm']):.2f} mm mid-session"
     return name

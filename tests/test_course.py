@@ -145,6 +145,14 @@ def test_grading_a_headless_course(tmp_path, monkeypatch, capsys):
     c1, c2 = course / t1["cell"], course / t2["cell"]
     _run(c1, monkeypatch)
     _run(c2, monkeypatch, ["01_master"])
+    # after the run: neither status nor the report names the fault or the robot's seed
+    import datetime
+
+    from calibkit.report.builder import report_source
+
+    for text in (format_status(Cell.open(c1)),
+                 report_source(Cell.open(c1), datetime.date(2026, 12, 20))):
+        assert "wrong_zero" not in text and not re.search(r"seed\W*7\b", text)
     # what the trainee's mastering saw: joint 1 corrected by the drawn angle
     m = Cell.open(c1).read_result("01_master").data
     assert abs(np.rad2deg(m["corrections_rad"][0])) == pytest.approx(0.394, abs=0.02)

@@ -40,7 +40,7 @@ def faulted(model, name, seed=SEED, **kw):
 def test_every_scenario_is_complete():
     steps = {"01_master", "02_warmup", "03_collect", "04_identify", "05_tcp_frames",
              "06_payload", "07_handeye", "08_validate"}
-    assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload", "wrong_zero",
+    assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload", "wrong_zero", "loose_target",
                               "handeye_no_rotation", "tracker_bumped"}
     for name, sc in SCENARIOS.items():
         assert sc.name == name and sc.step in steps
@@ -290,3 +290,31 @@ def test_cad_tolerance_passes_the_right_drawing_and_fails_bad_tcp(ur10e):
     print(f"\nCAD touch check spread: fault-free {good['spread_mm']:.2f} mm, "
           f"bad_tcp {bad['spread_mm']:.2f} mm, tolerance {tol * 1e3:.1f} mm")
     assert good["ok"] and not bad["ok"]
+
+
+# ------------------------------------------------------------------ 04 identify: loose_target
+def test_loose_target_breaks_the_fit(ur10e):
+    good, tr_g, _ = _session(VirtualCell(ur10e, seed=SEED), ur10e)
+    vb = faulted(ur10e, "loose_target")
+    bad, tr_b, _ = _session(vb, ur10e)
+    assert [e["name"] for e in vb.scenario_events] == ["loose_target"]
+    t0, t1 = tr_b.meta["t_range_s"]
+    assert t0 < vb.scenario_events[0]["t_s"] < t1
+    noise_mm = float(np.sqrt(3) * np.median(tr_g.point_std)) * 1e3
+    g, b = good.train["rms_mm"], bad.train["rms_mm"]
+    assert g < 2 * noise_mm and b > 5 * noise_mm and b > 4 * g, (g, b, noise_mm)
+
+
+@pytest.mark.parametrize("name", ["wrong_zero", "bad_tcp", "wrong_payload", "tracker_bumped",
+                                  "loose_target"])
+def test_drawn_sizes_differ_and_apply(name, ur10e):
+    """A course draws a size per trainee; the same draw gives the same size."""
+    sizes = [scenarios.draw_params(name, np.random.default_rng(s)) for s in range(4)]
+    assert sizes[0] == scenarios.draw_params(name, np.random.default_rng(0))
+    assert len({str(s) for s in sizes}) == 4
+    sc = SCENARIOS[name]
+    if sc.apply is not None:
+        vc = VirtualCell(ur10e, seed=SEED)
+        sc.apply(vc, **sizes[1])
+    if sc.declares is not None:
+        assert set(sc.declares(sizes[1], SEED)) <= {"tcp_xyz_mm", "mass_kg", "com_mm"}

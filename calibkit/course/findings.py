@@ -35,6 +35,7 @@ CAUSES: dict[str, str] = {
     "payload_declared": "the declared payload (mass, centre of mass) is wrong",
     "handeye_views": "the hand-eye views do not rotate about two axes",
     "tracker_moved": "the instrument moved during the session",
+    "target_moved": "the target (SMR) moved on the tool during the session",
     "other": "something else (say what in --saw)",
 }
 

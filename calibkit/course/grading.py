@@ -85,7 +85,7 @@ def _ev_tracker(cell, size):
 #: cause -> evidence(cell, size) -> True (the step's data showed the fault), False, None (not run)
 EVIDENCE = {"joint_zero": _ev_joint_zero, "not_warm": _ev_not_warm, "tcp_declared": _ev_tcp,
             "payload_declared": _ev_payload, "handeye_views": _ev_handeye,
-            "tracker_moved": _ev_tracker}
+            "tracker_moved": _ev_tracker, "target_moved": _ev_tracker}
 
 
 def _applied(cell, cause):
