@@ -81,10 +81,12 @@ def typst_source(key: dict, grades: list[dict], summary: list[str], date: str) -
         return "–" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v)
 
     table = [[f(r[c]) for c in cols] for r in rows]
-    head = ", ".join(f"[*{escape(c)}*]" for c in cols)
+    names = ["rank", "trainee", "score", "passed", "found", "faults", "false alarms",
+             "true kin. error mm", "TCP error mm", "mass error kg", "hand-eye error mm"]
+    head = ", ".join(f"[*{escape(c)}*]" for c in names)
     parts = [_HEAD, f"= Course {escape(key['course'])}: grades ({escape(date)})",
              f"{len(grades)} trainees, robot {escape(key['robot'])}.",
-             f"#table(columns: {len(cols)}, {head}, {_cells(table)})",
+             f"#text(size: 8pt, table(columns: {len(cols)}, {head}, {_cells(table)}))",
              "== Where the class struggled",
              "\n".join(f"- {escape(s)}" for s in summary)]
     parts += [_trainee_page(g, key["course"], date) for g in grades]

@@ -119,9 +119,9 @@ def final_errors(cell) -> dict:
         em = abs(s["mass_kg"] - truth["mass_kg"])
         ec = float(np.linalg.norm(np.subtract(s["com_mm"], truth["com_mm"])))
         out["payload"] = {"value": em, "unit": "kg", "tol": tol["payload_mass_tol_kg"],
-                          "text": f"mass {em * 1e3:.0f} g, CoM {ec:.1f} mm from the truth"}
+                          "text": f"identified mass {em * 1e3:.0f} g from the true one"}
         out["payload_com"] = {"value": ec, "unit": "mm", "tol": tol["payload_com_tol_mm"],
-                              "text": ""}
+                              "text": f"centre of mass {ec:.2f} mm from the true one"}
     if truth.get("cam2flange") is not None and cell.has_result("07_handeye"):
         from scipy.spatial.transform import Rotation
 
@@ -130,9 +130,9 @@ def final_errors(cell) -> dict:
         et = float(np.linalg.norm(X[:3, 3] - T[:3, 3]) * 1e3)
         er = float(np.rad2deg(Rotation.from_matrix(X[:3, :3] @ T[:3, :3].T).magnitude()))
         out["handeye"] = {"value": et, "unit": "mm", "tol": tol["handeye_tol_mm"],
-                          "text": f"cam2flange {et:.2f} mm, {er:.3f}° from the truth"}
+                          "text": f"cam2flange position {et:.2f} mm from the true one"}
         out["handeye_rot"] = {"value": er, "unit": "deg", "tol": tol["handeye_tol_deg"],
-                              "text": ""}
+                              "text": f"cam2flange rotation {er:.3f}° from the true one"}
     for v in out.values():
         v["ok"] = bool(v["value"] <= v["tol"])
     return out
