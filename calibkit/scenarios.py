@@ -34,6 +34,8 @@ Scenarios
     One joint's encoder zero is off (the joint and the angle are the fault's size).
 ``loose_target``
     The SMR nest is loose: the target slips ~1 mm on the tool mid-session.
+``validation_leak``
+    The fitting export also holds hold-out poses: the validation measures the fit.
 
 Sizes
 -----
@@ -87,6 +89,8 @@ class Scenario:
     declares : callable or None
         ``declares(size, seed) -> dict``: the wrong tool declarations (``tcp_xyz_mm``,
         ``mass_kg``, ``com_mm``) of a course cell with this fault, given its size.
+    sized : callable or None
+        ``sized(size) -> {step: {...}}``: :attr:`parameters` for a drawn size.
     """
 
     name: str
@@ -99,6 +103,7 @@ class Scenario:
     cause: str = ""
     draw: Callable[[np.random.Generator], dict] | None = None
     declares: Callable[[dict, int], dict] | None = None
+    sized: Callable[[dict], Mapping[str, Mapping[str, Any]]] | None = None
 
 
 def _events(vcell) -> list:
@@ -395,6 +400,18 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "Tighten the nest (check it by hand: a loose SMR turns), then re-measure the session; "
         "in the field, re-measure the first pose at the end of a session.",
         apply=_loose_target, cause="target_moved", draw=_draw_loose_target),
+    Scenario(
+        "validation_leak",
+        "The operator exported the whole session into the fitting file: the training "
+        "measurements also hold the first 10 hold-out poses (drawn 5–15 in a course).",
+        "04_identify",
+        "The checklist item 'Validation poses not used to fit' fails (N of the hold-out poses "
+        "were used to fit): the hold-out RMS is partly the fit's own residual, optimistic.",
+        "Re-export the fitting poses only (or drop the shared rows from the training file), "
+        "identify again, and judge the calibration on poses it has not seen.",
+        parameters={"03_collect": {"leak_validation_poses": 10}}, cause="validation_leak",
+        draw=lambda rng: {"n_poses": int(rng.integers(5, 16))},
+        sized=lambda size: {"03_collect": {"leak_validation_poses": int(size["n_poses"])}}),
 )}
 
 
@@ -484,6 +501,8 @@ def describe_fault(name: str, size: Mapping | None = None) -> str:
     if name == "wrong_payload" and size:
         return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
                 f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
+    if name == "validation_leak" and size:
+        return f"{name}: {size['n_poses']} hold-out poses in the fitting file"
     if name == "loose_target" and size:
         return f"{name}: SMR slipped {np.linalg.norm(size['slip_mm']):.2f} mm on the tool"
     if name == "tracker_bumped" and size:
@@ -530,7 +549,8 @@ def notebook_parameters(cell, step: str) -> dict:
     views) is returned for it.
     """
     out: dict = {}
-    for sc, _ in faults_of(cell):
+    for sc, size in faults_of(cell):
         if not (getattr(cell, "sealed", False) and sc.declares is not None):
-            out.update(sc.parameters.get(step, {}))
+            params = sc.sized(size) if sc.sized is not None and size else sc.parameters
+            out.update(params.get(step, {}))
     return out

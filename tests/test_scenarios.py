@@ -41,6 +41,7 @@ def test_every_scenario_is_complete():
     steps = {"01_master", "02_warmup", "03_collect", "04_identify", "05_tcp_frames",
              "06_payload", "07_handeye", "08_validate"}
     assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload", "wrong_zero", "loose_target",
+                              "validation_leak",
                               "handeye_no_rotation", "tracker_bumped"}
     for name, sc in SCENARIOS.items():
         assert sc.name == name and sc.step in steps
@@ -318,3 +319,28 @@ def test_drawn_sizes_differ_and_apply(name, ur10e):
         sc.apply(vc, **sizes[1])
     if sc.declares is not None:
         assert set(sc.declares(sizes[1], SEED)) <= {"tcp_xyz_mm", "mass_kg", "com_mm"}
+
+
+# ------------------------------------------------------------------ 04 identify: validation_leak
+@pytest.mark.parametrize("leak", [0, 6])
+def test_validation_leak_fails_the_holdout_check(tmp_path, ur10e, leak):
+    """The fitting export holding hold-out rows fails 04's 'Validation poses not used to fit'."""
+    from calibkit import ui
+    from calibkit.io import read_measurements
+    from calibkit.workflow.virtual.collect import measure
+
+    cell = Cell.create(tmp_path / "cell", robot="ur10e", virtual_seed=SEED)
+    rng = np.random.default_rng(3)
+    vc = VirtualCell(ur10e, seed=SEED)
+    plans = {"train": vc.random_reachable_poses(12, rng=rng),
+             "validation": vc.random_reachable_poses(8, rng=rng)}
+    names = measure(cell, plans, warm_up_s=0.0, leak_validation_poses=leak)
+    q = {r: read_measurements(cell.raw_path(n), joint_names=ur10e.joint_names)[1].q
+         for r, n in names.items()}
+    assert len(q["train"]) == 12 + leak
+    ok, note = ui._auto_holdout(cell, {"q_fit": q["train"], "q_test": q["validation"]})
+    assert ok == (leak == 0), note
+    if leak:
+        assert f"{leak} of 8 hold-out poses were used to fit" in note
+    sc = SCENARIOS["validation_leak"]
+    assert sc.sized({"n_poses": 7})["03_collect"]["leak_validation_poses"] == 7

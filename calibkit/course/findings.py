@@ -36,6 +36,7 @@ CAUSES: dict[str, str] = {
     "handeye_views": "the hand-eye views do not rotate about two axes",
     "tracker_moved": "the instrument moved during the session",
     "target_moved": "the target (SMR) moved on the tool during the session",
+    "validation_leak": "hold-out poses were used to fit",
     "other": "something else (say what in --saw)",
 }
 

@@ -82,10 +82,27 @@ def _ev_tracker(cell, size):
     return s["train_rms_mm"] > 5 * max(s.get("forecast_validation_rms_mm") or 0.0, 0.005)
 
 
+def _ev_leak(cell, size):
+    from calibkit import inputs
+    from calibkit.io import read_measurements
+    from calibkit.ui import _pose_overlap
+
+    inputs.load_all()
+    files = {r: inputs.inputs(cell, "03_collect", "measurements", role=r)
+             for r in ("train", "validation")}
+    if not all(files.values()):
+        return None
+    names = cell.model().joint_names
+    q = {r: read_measurements(cell.raw_path(f[-1]), joint_names=names)[1].q
+         for r, f in files.items()}
+    return _pose_overlap(q["train"], q["validation"]) > 0
+
+
 #: cause -> evidence(cell, size) -> True (the step's data showed the fault), False, None (not run)
 EVIDENCE = {"joint_zero": _ev_joint_zero, "not_warm": _ev_not_warm, "tcp_declared": _ev_tcp,
             "payload_declared": _ev_payload, "handeye_views": _ev_handeye,
-            "tracker_moved": _ev_tracker, "target_moved": _ev_tracker}
+            "tracker_moved": _ev_tracker, "target_moved": _ev_tracker,
+            "validation_leak": _ev_leak}
 
 
 def _applied(cell, cause):

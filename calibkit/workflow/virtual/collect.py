@@ -35,7 +35,7 @@ def virtual_cell(cell, **kw):
 
 
 def measure(cell, plans: dict, *, warm_up_s: float = WARM_UP_S, vcell=None,
-            progress: bool = False) -> dict:
+            progress: bool = False, leak_validation_poses: int = 0) -> dict:
     """Run joint targets on the virtual cell; store each role's export in ``raw/03_collect/``.
 
     Parameters
@@ -46,6 +46,9 @@ def measure(cell, plans: dict, *, warm_up_s: float = WARM_UP_S, vcell=None,
         Warm-up before measuring, s.
     vcell : calibkit.sim.VirtualCell, optional
         Reuse a virtual cell (its clock and thermal state carry on).
+    leak_validation_poses : int
+        The training scenario ``validation_leak``: the ``train`` export also holds the first
+        this many ``validation`` rows (the operator exported the session into one file).
 
     Returns
     -------
@@ -54,9 +57,17 @@ def measure(cell, plans: dict, *, warm_up_s: float = WARM_UP_S, vcell=None,
     vc = vcell if vcell is not None else virtual_cell(cell)
     if warm_up_s > 0:
         vc.warm_up(warm_up_s)
-    names = {}
+    import pandas as pd
+
+    names, dfs = {}, {}
     for role, q in plans.items():
-        df = vc.measure_poses(np.asarray(q, float), unidirectional=True, progress=progress)
+        dfs[role] = vc.measure_poses(np.asarray(q, float), unidirectional=True, progress=progress)
+    if leak_validation_poses and {"train", "validation"} <= set(dfs):
+        tr, va = dfs["train"], dfs["validation"]
+        leaked = va[va["pose"].isin(va["pose"].unique()[:leak_validation_poses])].copy()
+        leaked["pose"] = leaked["pose"] - leaked["pose"].min() + tr["pose"].max() + 1
+        dfs["train"] = pd.concat([tr, leaked], ignore_index=True)
+    for role, df in dfs.items():
         tmp = cell.path / "raw" / f".collect_{role}.export"
         try:
             vc.to_csv(df, tmp)
@@ -80,8 +91,11 @@ def produce(cell, warm_up_s: float = WARM_UP_S, progress: bool = False, **_) -> 
     p = read_plan_csv(path)
     role = np.asarray(p["role"])
     plans = {"train": p["q"][role == "fit"], "validation": p["q"][role == "holdout"]}
+    from calibkit import scenarios
+
+    leak = int(scenarios.notebook_parameters(cell, STEP).get("leak_validation_poses", 0))
     names = measure(cell, {k: v for k, v in plans.items() if len(v)}, warm_up_s=warm_up_s,
-                    progress=progress)
+                    progress=progress, leak_validation_poses=leak)
     return list(names.values())
 
 
