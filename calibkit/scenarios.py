@@ -36,6 +36,8 @@ Scenarios
     The SMR nest is loose: the target slips ~1 mm on the tool mid-session.
 ``validation_leak``
     The fitting export also holds hold-out poses: the validation measures the fit.
+``collision``
+    After the calibration, a collision shifts the shoulder by ~0.05°: 08 validate fails.
 
 Sizes
 -----
@@ -59,7 +61,7 @@ from calibkit.errors import CellError, DataError
 
 __all__ = ["Scenario", "SCENARIOS", "apply_scenario", "scenario_of", "open_virtual_cell",
            "apply_to_vcell", "notebook_parameters", "single_axis_views", "bump_tracker",
-           "faults_of", "draw_params", "describe_fault", "sealed_declarations"]
+           "faults_of", "draw_params", "describe_fault", "sealed_declarations", "apply_later"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,9 @@ class Scenario:
         ``mass_kg``, ``com_mm``) of a course cell with this fault, given its size.
     sized : callable or None
         ``sized(size) -> {step: {...}}``: :attr:`parameters` for a drawn size.
+    later : callable or None
+        ``later(vcell, **size)``: what happens to the robot after the calibration (applied by
+        the validation's virtual operator: :func:`apply_later`).
     """
 
     name: str
@@ -104,6 +109,7 @@ class Scenario:
     draw: Callable[[np.random.Generator], dict] | None = None
     declares: Callable[[dict, int], dict] | None = None
     sized: Callable[[dict], Mapping[str, Mapping[str, Any]]] | None = None
+    later: Callable[..., None] | None = None
 
 
 def _events(vcell) -> list:
@@ -215,6 +221,22 @@ def _loose_target(vcell, slip_mm=None) -> None:
 
 def _draw_loose_target(rng) -> dict:
     return {"slip_mm": np.round(_unit(rng) * rng.uniform(0.5, 1.2), 2).tolist()}
+
+
+def _collision(vcell, joint: int = 1, shift_deg: float = 0.05) -> None:
+    """A collision after the calibration: joint ``joint``'s (0-based) geometry shifts by
+    ``shift_deg`` (the arm pushed: a slipped gear or a bent link), on top of the state the
+    mastering left."""
+    z = np.array(vcell.robot.zero_offsets, float)
+    z[int(joint)] += np.deg2rad(shift_deg)
+    vcell.robot.zero_offsets = z
+    _events(vcell).append({"kind": "scenario", "name": "collision",
+                           "joint": vcell.joint_names[int(joint)], "shift_deg": float(shift_deg)})
+
+
+def _draw_collision(rng) -> dict:
+    return {"joint": int(rng.integers(1, 3)),
+            "shift_deg": round(float(rng.choice([-1, 1]) * rng.uniform(0.03, 0.1)), 3)}
 
 
 def _draw_tracker_bumped(rng) -> dict:
@@ -412,6 +434,18 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         parameters={"03_collect": {"leak_validation_poses": 10}}, cause="validation_leak",
         draw=lambda rng: {"n_poses": int(rng.integers(5, 16))},
         sized=lambda size: {"03_collect": {"leak_validation_poses": int(size["n_poses"])}}),
+    Scenario(
+        "collision",
+        "After the calibration was measured, the robot hit a fixture: the shoulder (joint 2) "
+        "shifted by 0.05° (a drawn joint 2–3 and 0.03–0.1° in a course). Nobody reported it.",
+        "08_validate",
+        "Every step up to 07 passes, then the validation after calibration misses the goal: "
+        "errors of the size of the nominal robot's or more, although the identification's "
+        "hold-out looked good (the gap between 04's and 08's figures).",
+        "Stop; check the reference marks (a slipped zero shows there), inspect the arm; "
+        "re-master, then re-measure and re-identify: a calibration is only as good as the arm "
+        "it was measured on.",
+        cause="collision", draw=_draw_collision, later=_collision),
 )}
 
 
@@ -501,6 +535,8 @@ def describe_fault(name: str, size: Mapping | None = None) -> str:
     if name == "wrong_payload" and size:
         return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
                 f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
+    if name == "collision" and size:
+        return f"{name}: joint {size['joint'] + 1} shifted {size['shift_deg']:+.3f}° after calibration"
     if name == "validation_leak" and size:
         return f"{name}: {size['n_poses']} hold-out poses in the fitting file"
     if name == "loose_target" and size:
@@ -518,6 +554,15 @@ def sealed_declarations(cell) -> dict:
         if sc.declares is not None:
             out.update(sc.declares(size, cell.virtual_seed))
     return out
+
+
+def apply_later(cell, vcell):
+    """Apply what happens after the calibration (:attr:`Scenario.later`, e.g. a collision) to
+    the virtual cell the validation measures; returns ``vcell``."""
+    for sc, size in faults_of(cell):
+        if sc.later is not None:
+            sc.later(vcell, **size)
+    return vcell
 
 
 def apply_to_vcell(cell, vcell):

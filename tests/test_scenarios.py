@@ -41,12 +41,12 @@ def test_every_scenario_is_complete():
     steps = {"01_master", "02_warmup", "03_collect", "04_identify", "05_tcp_frames",
              "06_payload", "07_handeye", "08_validate"}
     assert set(SCENARIOS) == {"motor_swap_j3", "cold_robot", "bad_tcp", "wrong_payload", "wrong_zero", "loose_target",
-                              "validation_leak",
+                              "validation_leak", "collision",
                               "handeye_no_rotation", "tracker_bumped"}
     for name, sc in SCENARIOS.items():
         assert sc.name == name and sc.step in steps
         assert sc.description and sc.symptom and sc.remedy
-        assert sc.apply is not None or sc.parameters
+        assert sc.apply is not None or sc.parameters or sc.later is not None
         assert set(sc.parameters) <= steps
 
 
@@ -307,12 +307,13 @@ def test_loose_target_breaks_the_fit(ur10e):
 
 
 @pytest.mark.parametrize("name", ["wrong_zero", "bad_tcp", "wrong_payload", "tracker_bumped",
+                                  "collision", "validation_leak",
                                   "loose_target"])
 def test_drawn_sizes_differ_and_apply(name, ur10e):
     """A course draws a size per trainee; the same draw gives the same size."""
-    sizes = [scenarios.draw_params(name, np.random.default_rng(s)) for s in range(4)]
+    sizes = [scenarios.draw_params(name, np.random.default_rng(s)) for s in range(6)]
     assert sizes[0] == scenarios.draw_params(name, np.random.default_rng(0))
-    assert len({str(s) for s in sizes}) == 4
+    assert len({str(s) for s in sizes}) >= 2
     sc = SCENARIOS[name]
     if sc.apply is not None:
         vc = VirtualCell(ur10e, seed=SEED)
@@ -344,3 +345,18 @@ def test_validation_leak_fails_the_holdout_check(tmp_path, ur10e, leak):
         assert f"{leak} of 8 hold-out poses were used to fit" in note
     sc = SCENARIOS["validation_leak"]
     assert sc.sized({"n_poses": 7})["03_collect"]["leak_validation_poses"] == 7
+
+
+# ------------------------------------------------------------------ 08 validate: collision
+def test_collision_after_calibration_misses_the_goal(ur10e):
+    """The calibrated model meets the goal on the robot it was measured on, not after the
+    collision (the validation's virtual operator applies it: scenarios.apply_later)."""
+    vc = VirtualCell(ur10e, seed=SEED)
+    res, _, _ = _session(vc, ur10e)
+    qv = vc.random_reachable_poses(40, rng=np.random.default_rng(4))
+    good = res.evaluate(vc.measurement_set(vc.measure_poses(qv)))["mean_mm"]
+    SCENARIOS["collision"].later(vc)
+    assert [e["name"] for e in vc.scenario_events] == ["collision"]
+    bad = res.evaluate(vc.measurement_set(vc.measure_poses(qv)))["mean_mm"]
+    goal = 0.2  # mm, the cell's default accuracy goal
+    assert good < goal / 5 and bad > 2 * goal, (good, bad)

@@ -32,7 +32,8 @@ __all__ = ["COUNTS", "DEFAULT_POOL", "parse_faults", "draw_faults", "new_course"
 COUNTS = {"none": 0, "one": 1, "two": 2, "0": 0, "1": 1, "2": 2}
 #: Scenarios a course draws from by default (``motor_swap_j3`` is ``wrong_zero`` at one size).
 DEFAULT_POOL = ("wrong_zero", "cold_robot", "bad_tcp", "wrong_payload", "handeye_no_rotation",
-                "tracker_bumped", "loose_target", "validation_leak")
+                "tracker_bumped", "loose_target", "validation_leak",
+                "collision")
 KEY_JSON = Path("trainer") / "key.json"
 
 

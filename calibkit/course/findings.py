@@ -37,6 +37,7 @@ CAUSES: dict[str, str] = {
     "tracker_moved": "the instrument moved during the session",
     "target_moved": "the target (SMR) moved on the tool during the session",
     "validation_leak": "hold-out poses were used to fit",
+    "collision": "the robot changed after the calibration (collision, bent arm)",
     "other": "something else (say what in --saw)",
 }
 

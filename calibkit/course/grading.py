@@ -98,11 +98,16 @@ def _ev_leak(cell, size):
     return _pose_overlap(q["train"], q["validation"]) > 0
 
 
+def _ev_collision(cell, size):
+    s = _summary(cell, "08_validate")
+    return None if s is None else s.get("verdict") != "pass"
+
+
 #: cause -> evidence(cell, size) -> True (the step's data showed the fault), False, None (not run)
 EVIDENCE = {"joint_zero": _ev_joint_zero, "not_warm": _ev_not_warm, "tcp_declared": _ev_tcp,
             "payload_declared": _ev_payload, "handeye_views": _ev_handeye,
             "tracker_moved": _ev_tracker, "target_moved": _ev_tracker,
-            "validation_leak": _ev_leak}
+            "validation_leak": _ev_leak, "collision": _ev_collision}
 
 
 def _applied(cell, cause):

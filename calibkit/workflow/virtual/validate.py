@@ -491,7 +491,9 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
                         where=str(cell.path), fix="Run the notebook's programme cell first.")
     head, tab = read_iso_test(p)
     n_cycles = int(n_cycles or head["n_cycles"])
-    vc = virtual_cell(cell)
+    from calibkit.scenarios import apply_later
+
+    vc = apply_later(cell, virtual_cell(cell))  # a training scenario's collision, if any
     vc.warm_up()  # the field rule: warm up before measuring
     r = _Runner(vc, head, tab)
     if truth is not None:
@@ -517,7 +519,7 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
             store("path", which, path_log(r, which, path_cycles), "ISO 9283 paths")
     if "drift" in tests:
         for which in ("before", "after"):
-            cold = _Runner(virtual_cell(cell), head, tab)
+            cold = _Runner(apply_later(cell, virtual_cell(cell)), head, tab)
             store("drift", which, drift_log(cold, which, drift_hours * 3600.0, drift_interval_s,
                                             drift_group), "ISO 9283 drift from cold")
     return names
