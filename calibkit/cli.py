@@ -200,9 +200,10 @@ def format_status(cell) -> str:
 
     inputs.load_all()
     rows = cell.status()
-    kind = f"virtual, seed {cell.virtual_seed}" if cell.virtual_seed is not None else "real cell"
-    if cell.sealed:  # a course cell: its seed and faults stay sealed
+    if cell.sealed:  # a course cell: its seed and faults stay sealed (no key needed here)
         kind = "virtual, training course"
+    else:
+        kind = f"virtual, seed {cell.virtual_seed}" if cell.virtual_seed is not None else "real cell"
     if cell.scenario:
         kind += f", training scenario {cell.scenario}"
     lines = [f"cell {cell.name} ({cell.robot['source']}, {kind}): {cell.path}", ""]

@@ -126,6 +126,41 @@ def test_findings_record_and_refusals(tmp_path, capsys):
     assert main(["findings", str(cell.path), "master", "--cause", "gremlins"]) == 2
 
 
+def test_findings_go_with_the_accepted_result(tmp_path, monkeypatch):
+    """Checklist.accept(findings=...): checked before, written only once the result is."""
+    from calibkit import ui
+
+    monkeypatch.setenv("CALIBKIT_AUTO_ACCEPT", "0")
+    cell = Cell.create(tmp_path / "cell", robot="ur10e", virtual_seed=7)
+    cl = ui.Checklist(cell, "01_master")
+    with pytest.raises(DataError, match="Unknown cause"):
+        cl.accept(lambda: None, findings="a; gremlins; b")
+
+    def write():
+        cell.write_result("01_master", {"ok": True})
+
+    gate = cl.accept(write, verdicts={"mastered": True},
+                     findings="elbow 0.2 deg off; joint_zero; entered the correction")
+    assert fnd.read(cell, "01_master") is None  # not accepted yet
+    for it in cl.items:
+        if it.manual:
+            cl._boxes[it.key].value = True
+    gate.button.click()
+    rec = fnd.read(cell, "01_master")
+    assert rec["cause"] == "joint_zero" and rec["action"] == "entered the correction"
+    assert rec["current"] and rec["result_sha256"] == cell._result_sha("01_master")
+    cell.write_result("01_master", {"ok": False})  # the step re-run: the findings are old
+    assert not fnd.read(cell, "01_master")["current"]
+
+
+def test_status_of_a_course_cell_needs_no_key(tmp_path, monkeypatch):
+    monkeypatch.delenv(KEY_ENV, raising=False)
+    key = new_course(tmp_path / "c", 1, faults="one,cold_robot", seed=4)
+    (tmp_path / "c" / "trainer" / "course.key").unlink()
+    text = format_status(Cell.open(tmp_path / "c" / key["trainees"][0]["cell"]))
+    assert "virtual, training course" in text and "cold_robot" not in text
+
+
 def _run(cell_path, monkeypatch, steps=None):
     from calibkit.workflow.run import run_cell
 
