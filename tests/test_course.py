@@ -161,6 +161,32 @@ def test_status_of_a_course_cell_needs_no_key(tmp_path, monkeypatch):
     assert "virtual, training course" in text and "cold_robot" not in text
 
 
+def test_a_declared_remedy_is_graded_as_applied(tmp_path):
+    """wrong_payload: found at 06 and the true payload declared in cell.yaml `tool:` → applied;
+    the declaration then reads as the trainee's (cell.yaml), not the fault's."""
+    from calibkit.course.cells import load_key
+    from calibkit.course.grading import grade_trainee
+    from calibkit.sim.dynamics import demo_tool
+
+    course = tmp_path / "c"
+    key = new_course(course, 1, faults="wrong_payload", seed=6)
+    e = key["trainees"][0]
+    cell = Cell.open(course / e["cell"])
+    wrong = cell.declared_tool()["mass_kg"]
+    true = demo_tool(e["robot_seed"])
+    assert abs(wrong - true["mass_kg"]) >= 1.4
+    fnd.record(cell, "06_payload", "identified mass far from the declared; payload_declared; "
+               "declared the identified payload")
+    g = grade_trainee(course, e)["faults"][0]
+    assert g["found"] and g["on_time"] and g["applied"] is False
+    cfg = yaml.safe_load((cell.path / "cell.yaml").read_text())
+    cfg["tool"] = {"mass_kg": round(float(true["mass_kg"]), 2),
+                   "com_mm": (np.asarray(true["com"]) * 1e3).round(1).tolist()}
+    (cell.path / "cell.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert grade_trainee(course, load_key(course)["trainees"][0])["faults"][0]["applied"] is True
+    assert Cell.open(cell.path).declared_tool()["source"] == "cell.yaml"
+
+
 def _run(cell_path, monkeypatch, steps=None):
     from calibkit.workflow.run import run_cell
 

@@ -111,11 +111,31 @@ EVIDENCE = {"joint_zero": _ev_joint_zero, "not_warm": _ev_not_warm, "tcp_declare
 
 
 def _applied(cell, cause):
-    """Whether the cell's data show the remedy applied (None: the data cannot tell)."""
+    """Whether the cell shows the remedy applied (None: it cannot tell).
+
+    ``joint_zero``: the marks within tolerance after the correction (01). ``tcp_declared``,
+    ``payload_declared``: the trainee declared the right tool in ``cell.yaml`` ``tool:`` (what
+    the controller gets), within the TCP / payload tolerances of the truth.
+    """
+    tol = cell.tolerances
     if cause == "joint_zero":
         s = _summary(cell, "01_master")
-        return None if s is None else s["residual_zero_error_deg"] <= cell.tolerances[
-            "mastering_tol_deg"]
+        return None if s is None else s["residual_zero_error_deg"] <= tol["mastering_tol_deg"]
+    if cause in ("tcp_declared", "payload_declared"):
+        from calibkit.workflow.virtual.truth import cell_truth
+
+        given = cell.config.get("tool") or {}
+        truth = cell_truth(cell)
+        if cause == "tcp_declared":
+            if given.get("tcp_xyz_mm") is None:
+                return False
+            return bool(np.linalg.norm(np.subtract(given["tcp_xyz_mm"], truth["tcp_xyz_mm"]))
+                        <= tol["cad_tcp_tol_mm"])
+        if given.get("mass_kg") is None:
+            return False
+        return bool(abs(given["mass_kg"] - truth["mass_kg"]) <= max(tol["payload_mass_tol_kg"], 0.1)
+                    and (given.get("com_mm") is None or np.linalg.norm(
+                        np.subtract(given["com_mm"], truth["com_mm"])) <= 5 * tol["payload_com_tol_mm"]))
     return None
 
 
