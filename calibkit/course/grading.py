@@ -48,7 +48,9 @@ def _ev_joint_zero(cell, size):
 
 def _ev_not_warm(cell, size):
     s = _summary(cell, "02_warmup")
-    return True if s is None else not s.get("warm", True)  # no result: the gate refused it
+    if s is None:  # after 01: the gate refused it ("not warm"); else not run yet
+        return True if cell.has_result("01_master") else None
+    return not s.get("warm", True)
 
 
 def _ev_tcp(cell, size):
