@@ -61,7 +61,7 @@ from calibkit.errors import CellError, DataError
 
 __all__ = ["Scenario", "SCENARIOS", "apply_scenario", "scenario_of", "open_virtual_cell",
            "apply_to_vcell", "notebook_parameters", "single_axis_views", "bump_tracker",
-           "faults_of", "draw_params", "describe_fault", "sealed_declarations", "apply_later"]
+           "faults_of", "draw_params", "sealed_declarations", "apply_later"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,9 @@ class Scenario:
     later : callable or None
         ``later(vcell, **size)``: what happens to the robot after the calibration (applied by
         the validation's virtual operator: :func:`apply_later`).
+    session : str or None
+        Apply :attr:`apply` only to the session of this step's virtual operator (a tripod
+        bumped, a nest slipping *during the Collect session*), not to every step's robot.
     """
 
     name: str
@@ -110,6 +113,7 @@ class Scenario:
     declares: Callable[[dict, int], dict] | None = None
     sized: Callable[[dict], Mapping[str, Mapping[str, Any]]] | None = None
     later: Callable[..., None] | None = None
+    session: str | None = None
 
 
 def _events(vcell) -> list:
@@ -400,7 +404,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "Re-measure the session from a stable tracker (check the tracker's drift nests, or "
         "re-measure the first pose at the end); never mix data from two tracker stations "
         "without re-registering.",
-        apply=_tracker_bumped, cause="tracker_moved", draw=_draw_tracker_bumped),
+        apply=_tracker_bumped, cause="tracker_moved", draw=_draw_tracker_bumped,
+        session="03_collect"),
     Scenario(
         "wrong_zero",
         "One joint's encoder zero is off (a motor or encoder replaced, a battery lost, a "
@@ -421,7 +426,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
         "residuals against the time column jump at the slip.",
         "Tighten the nest (check it by hand: a loose SMR turns), then re-measure the session; "
         "in the field, re-measure the first pose at the end of a session.",
-        apply=_loose_target, cause="target_moved", draw=_draw_loose_target),
+        apply=_loose_target, cause="target_moved", draw=_draw_loose_target,
+        session="03_collect"),
     Scenario(
         "validation_leak",
         "The operator exported the whole session into the fitting file: the training "
@@ -524,28 +530,6 @@ def draw_params(name: str, rng: np.random.Generator) -> dict:
     return sc.draw(rng) if sc.draw is not None else {}
 
 
-def describe_fault(name: str, size: Mapping | None = None) -> str:
-    """One line for the trainer: the fault and its size."""
-    size = dict(size or {})
-    if name in ("wrong_zero",) and size:
-        return (f"{name}: joint {size['joint'] + 1} zero off by {size['shift_deg']:+.3f}°")
-    if name == "bad_tcp" and size:
-        off = np.asarray(size["offset_mm"])
-        return f"{name}: declared TCP off by {np.round(off, 1).tolist()} mm ({np.linalg.norm(off):.1f} mm)"
-    if name == "wrong_payload" and size:
-        return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
-                f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
-    if name == "collision" and size:
-        return f"{name}: joint {size['joint'] + 1} shifted {size['shift_deg']:+.3f}° after calibration"
-    if name == "validation_leak" and size:
-        return f"{name}: {size['n_poses']} hold-out poses in the fitting file"
-    if name == "loose_target" and size:
-        return f"{name}: SMR slipped {np.linalg.norm(size['slip_mm']):.2f} mm on the tool"
-    if name == "tracker_bumped" and size:
-        return f"{name}: tracker moved {np.linalg.norm(size['bump_mm']):.2f} mm mid-session"
-    return name
-
-
 def sealed_declarations(cell) -> dict:
     """The wrong tool declarations (``tcp_xyz_mm``, ``mass_kg``, ``com_mm``) of a course cell's
     faults ({} if none): ``Cell.declared_tool`` shows them as the cell's own."""
@@ -565,10 +549,15 @@ def apply_later(cell, vcell):
     return vcell
 
 
-def apply_to_vcell(cell, vcell):
-    """Apply the cell's faults (if any) to a freshly built virtual cell; returns ``vcell``."""
+def apply_to_vcell(cell, vcell, session: str | None = None):
+    """Apply the cell's faults (if any) to a freshly built virtual cell; returns ``vcell``.
+
+    ``session``: the step whose virtual operator opens it; faults of one session
+    (:attr:`Scenario.session`) apply only there (the Collect operator calls this again with
+    ``session="03_collect"``).
+    """
     for sc, size in faults_of(cell):
-        if sc.apply is not None:
+        if sc.apply is not None and sc.session == session:
             sc.apply(vcell, **size)
     return vcell
 

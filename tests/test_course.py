@@ -251,3 +251,34 @@ def grade_trainee_of(course, name):
 
     entry = next(e for e in load_key(course)["trainees"] if e["name"] == name)
     return grade_trainee(course, entry)
+
+
+def test_a_session_fault_strikes_the_collect_session_only(tmp_path):
+    """tracker_bumped / loose_target happen during Collect's session, not in 02's warm-up run
+    (which spans the same cell time from a cold start)."""
+    from calibkit.scenarios import apply_scenario, open_virtual_cell
+    from calibkit.workflow.virtual.collect import measure
+
+    for name in ("tracker_bumped", "loose_target"):
+        cell = Cell.create(tmp_path / name, robot="ur10e", virtual_seed=7)
+        apply_scenario(cell, name)
+        vc = open_virtual_cell(cell)  # what 01, 02, 05-08 measure with
+        vc.wait(3 * 3600.0)
+        vc.measure_poses(vc.random_reachable_poses(2, rng=np.random.default_rng(0)))
+        assert [e for e in vc.scenario_events if e["kind"] == "scenario"] == []
+        vc2 = open_virtual_cell(cell)
+        rng = np.random.default_rng(1)
+        plans = {"train": vc2.random_reachable_poses(30, rng=rng)}
+        got = {}
+
+        def spy(vcell):  # the Collect operator's own cell, with its session's fault
+            got["v"] = vcell
+            return vcell
+        import calibkit.scenarios as sc_mod
+        orig = sc_mod.apply_to_vcell
+        try:
+            sc_mod.apply_to_vcell = lambda c, v, session=None: spy(orig(c, v, session=session))
+            measure(cell, plans)
+        finally:
+            sc_mod.apply_to_vcell = orig
+        assert [e["name"] for e in got["v"].scenario_events] == [name]

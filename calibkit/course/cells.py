@@ -19,19 +19,22 @@ from __future__ import annotations
 import datetime as _dt
 import os
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Mapping
 
 import numpy as np
 import yaml
 
 from calibkit.errors import CellError, DataError
 
-__all__ = ["COUNTS", "DEFAULT_POOL", "parse_faults", "draw_faults", "new_course", "load_key"]
+__all__ = ["COUNTS", "DEFAULT_POOL", "parse_faults", "draw_faults", "describe_fault",
+           "new_course", "load_key"]
 
 #: Fault counts a course can give a trainee.
 COUNTS = {"none": 0, "one": 1, "two": 2, "0": 0, "1": 1, "2": 2}
-#: Scenarios a course draws from by default (``motor_swap_j3`` is ``wrong_zero`` at one size).
-DEFAULT_POOL = ("wrong_zero", "cold_robot", "bad_tcp", "wrong_payload", "handeye_no_rotation",
+#: Scenarios a course draws from by default (``motor_swap_j3`` is ``wrong_zero`` at one size;
+#: ``cold_robot`` is left out: in the notebooks' flow the 02 virtual operator records its own
+#: warm-up run from cold, so the trainee's 02 verdict is "warm" and nothing shows the fault).
+DEFAULT_POOL = ("wrong_zero", "bad_tcp", "wrong_payload", "handeye_no_rotation",
                 "tracker_bumped", "loose_target", "validation_leak",
                 "collision")
 KEY_JSON = Path("trainer") / "key.json"
@@ -64,9 +67,31 @@ def parse_faults(spec: str | Iterable[str] | None) -> tuple[list[int], list[str]
     return counts, pool
 
 
+def describe_fault(name: str, size: Mapping | None = None) -> str:
+    """One line for the trainer: the fault and its size."""
+    size = dict(size or {})
+    if name in ("wrong_zero",) and size:
+        return (f"{name}: joint {size['joint'] + 1} zero off by {size['shift_deg']:+.3f}°")
+    if name == "bad_tcp" and size:
+        off = np.asarray(size["offset_mm"])
+        return f"{name}: declared TCP off by {np.round(off, 1).tolist()} mm ({np.linalg.norm(off):.1f} mm)"
+    if name == "wrong_payload" and size:
+        return (f"{name}: declared mass off by {size['mass_error_kg']:+.1f} kg, CoM by "
+                f"{np.linalg.norm(size['com_error_mm']):.0f} mm")
+    if name == "collision" and size:
+        return f"{name}: joint {size['joint'] + 1} shifted {size['shift_deg']:+.3f}° after calibration"
+    if name == "validation_leak" and size:
+        return f"{name}: {size['n_poses']} hold-out poses in the fitting file"
+    if name == "loose_target" and size:
+        return f"{name}: SMR slipped {np.linalg.norm(size['slip_mm']):.2f} mm on the tool"
+    if name == "tracker_bumped" and size:
+        return f"{name}: tracker moved {np.linalg.norm(size['bump_mm']):.2f} mm mid-session"
+    return name
+
+
 def draw_faults(rng: np.random.Generator, n_faults: int, pool: list[str]) -> list[dict]:
     """``n_faults`` different faults from ``pool`` (different causes), each with a drawn size."""
-    from calibkit.scenarios import SCENARIOS, describe_fault, draw_params
+    from calibkit.scenarios import SCENARIOS, draw_params
 
     order = list(rng.permutation(pool))
     out, causes = [], set()

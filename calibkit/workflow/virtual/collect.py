@@ -54,7 +54,12 @@ def measure(cell, plans: dict, *, warm_up_s: float = WARM_UP_S, vcell=None,
     -------
     dict role -> raw name
     """
-    vc = vcell if vcell is not None else virtual_cell(cell)
+    if vcell is None:
+        from calibkit.scenarios import apply_to_vcell
+
+        vc = apply_to_vcell(cell, virtual_cell(cell), session=STEP)  # a bump during the session
+    else:
+        vc = vcell
     if warm_up_s > 0:
         vc.warm_up(warm_up_s)
     import pandas as pd
