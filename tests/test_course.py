@@ -16,7 +16,7 @@ from calibkit.course import findings as fnd
 from calibkit.course.cells import new_course, parse_faults
 from calibkit.course.grading import grade_course
 from calibkit.course.key import KEY_ENV, new_key, seal, unseal
-from calibkit.errors import CalibkitError, CellError, DataError
+from calibkit.errors import CellError, DataError
 from calibkit.scenarios import SCENARIOS, apply_to_vcell, faults_of
 
 ROOT = Path(__file__).resolve().parents[1]
