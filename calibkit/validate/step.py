@@ -41,8 +41,25 @@ def plan(cell, source, workspace=None, target_normal=None):
     if normal is None:
         normal = (0.0, 0.0, 1.0)
     res = source.result
+    load = rated_load(cell, cell.model())
     return plan_test_cube(cell.model(), res.instrument2base, res.target2tool[0],
-                          workspace=workspace, target_normal=np.asarray(normal, float))
+                          workspace=workspace, target_normal=np.asarray(normal, float),
+                          verify=lambda p: _programme_reachable(p, res, load))
+
+
+def _programme_reachable(plan_, result, load_kg: float) -> bool:
+    """Whether the nominal inverse kinematics reaches every target of the programme (the vAP
+    via points lie 100 mm outside the cube: on some cells out of reach of the largest cube)."""
+    from calibkit.errors import CalibkitError
+    from calibkit.validate.programs import iso_test_table
+
+    try:
+        iso_test_table(plan_, result, load_kg)
+    except CalibkitError as e:
+        if "inverse kinematics failed" in e.what:
+            return False
+        raise
+    return True
 
 
 def write_programme(cell, plan_, source, n_cycles: int, n_samples: int = 60) -> list:
