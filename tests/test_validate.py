@@ -374,3 +374,30 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
     text = re.sub(r"\s+", " ", text.replace("\u00a0", " "))
     assert re.search(r"FAIL\W+ISO 9283 validation of the calibration: mean position error above "
                      r"the accuracy goal \(mean error after 1\.\d+ mm", text), text[:2000]
+
+
+def test_plan_shrinks_the_cube_until_the_via_points_are_reachable():
+    """Robot 72360 (drawn for a training course): the largest cube's vAP via points (100 mm
+    outside it) are out of the nominal robot's reach, so writing the programme failed ("Plan a
+    smaller cube"); the plan's check (validate.step._programme_reachable) shrinks it."""
+    import calibkit
+    from calibkit.errors import CalibkitError
+    from calibkit.identify import identify
+    from calibkit.sim import VirtualCell
+    from calibkit.validate.cube import plan_test_cube
+    from calibkit.validate.programs import iso_test_table
+    from calibkit.validate.step import _programme_reachable
+
+    model = calibkit.load_model("ur10e")
+    vc = VirtualCell(model, seed=72360)
+    q = vc.random_reachable_poses(30, rng=np.random.default_rng(1))
+    vc.warm_up()
+    res = identify(model, vc.measurement_set(vc.measure_poses(q)), "full")
+    normal = np.array([0.2934, -0.0971, 0.9510])  # the SMR nest's axis the Collect plan used
+    largest = plan_test_cube(model, res.instrument2base, res.target2tool[0], target_normal=normal)
+    with pytest.raises(CalibkitError, match="inverse kinematics failed"):
+        iso_test_table(largest, res, 10.0)
+    plan = plan_test_cube(model, res.instrument2base, res.target2tool[0], target_normal=normal,
+                          verify=lambda p: _programme_reachable(p, res, 10.0))
+    assert 0.8 * largest.cube.side < plan.cube.side < largest.cube.side
+    assert len(iso_test_table(plan, res, 10.0)) > 0
