@@ -27,7 +27,8 @@ def rated_load(cell, model) -> float:
 
 def plan(cell, source, workspace=None, target_normal=None):
     """The largest ISO test cube in the workspace of interest, facing the tracker (the
-    calibration's registration), reachable on the nominal model (:func:`plan_test_cube`).
+    calibration's registration), reachable on the nominal model (:func:`plan_test_cube`) with
+    every target of its programme (the vAP via points too: shrunk by 10 % steps until they are).
 
     ``target_normal``: the SMR nest's axis on the tool (default: cell.yaml
     ``instruments.tracker.target_normal``, else the one the Collect step planned with, else
