@@ -8,7 +8,8 @@ and the trainer's grading against the truth.
   writes with a step's result: what looked wrong, the suspected cause, the action taken;
 - :mod:`calibkit.course.grading` — ``calibkit course grade``: faults found (at which step),
   false alarms, remedies, final errors against the virtual cell's truth; the class table and
-  one PDF page per trainee.
+  one PDF page per trainee (:mod:`calibkit.course.certificate`);
+- :mod:`calibkit.course.cli` — the ``calibkit course`` and ``calibkit findings`` commands.
 
 ``docs/training.md`` is the trainer's guide.
 """

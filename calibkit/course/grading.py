@@ -190,7 +190,9 @@ def grade_trainee(course: str | os.PathLike, entry: dict) -> dict:
     dict
         ``name``, ``faults`` (one dict per fault: ``found``, ``found_at``, ``on_time``,
         ``shown``, ``ignored``, ``remedy``, ``applied``), ``false_alarms`` (list of
-        findings), ``final`` (:func:`final_errors`), ``steps_done``, ``score``, ``passed``.
+        findings), ``final`` (:func:`final_errors`), ``steps_done``, ``complete`` (every step
+        done, or the run stopped at the step of a fault the trainee found), ``score``,
+        ``passed``.
     """
     from calibkit.cell import STEPS, Cell
     from calibkit.course.findings import all_findings
@@ -218,13 +220,13 @@ def grade_trainee(course: str | os.PathLike, entry: dict) -> dict:
     score = sum((3 if f["on_time"] else 2 if f["found"] else 0) + (1 if f["remedy"] else 0)
                 for f in faults) - 2 * len(false_alarms) + sum(v["ok"] for v in final.values())
     missing = [s for s in STEPS if not cell.has_result(s)]
-    stops = [f["step"] for f in faults if f["found"]]  # a found fault may rightly stop the run
-    complete = not missing or bool(stops and STEPS.index(missing[0]) >= STEPS.index(min(stops)))
+    stops = {f["step"] for f in faults if f["found"]}  # a found fault rightly stops the run
+    complete = not missing or missing[0] in stops
     passed = (complete and all(f["found"] for f in faults) and not false_alarms
               and all(v["ok"] for v in final.values()))
     return {"name": entry["name"], "faults": faults, "false_alarms": false_alarms,
             "final": final, "findings": found, "score": int(score), "passed": bool(passed),
-            "steps_done": [s for s in STEPS if cell.has_result(s)]}
+            "complete": bool(complete), "steps_done": [s for s in STEPS if cell.has_result(s)]}
 
 
 def class_summary(grades: list[dict]) -> list[str]:
