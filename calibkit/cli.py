@@ -299,7 +299,7 @@ def _configure_report(p: argparse.ArgumentParser) -> None:
 @subcommand("report", "build the PDF report of a cell", _configure_report)
 def _report(args: argparse.Namespace) -> int:
     from calibkit.cell import Cell
-    from calibkit.report import build_report
+    from calibkit.report.builder import build_report
 
     print(build_report(Cell.open(args.cell), output=args.out, date=args.date))
     return 0

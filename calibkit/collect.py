@@ -25,16 +25,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 
 from calibkit import cell_config
 from calibkit import inputs as _inputs
 from calibkit.cleaning import clean
-from calibkit.errors import CellError, DataError
+from calibkit.collected import collected_sets, read_mapping, read_source  # noqa: F401
+from calibkit.errors import CellError
 from calibkit.io import read_measurements
 from calibkit.io.generic import load_table
-from calibkit.io.paired import (read_instrument_points, read_joint_log, read_paired,
-                                sniff_instrument, sniff_joint_log)
+from calibkit.io.paired import (read_instrument_points, read_joint_log, sniff_instrument, sniff_joint_log)
 from calibkit.io.readers import sniff_format
 
 STEP = "03_collect"
@@ -57,17 +56,6 @@ def _check_generic(path):
     return t
 
 
-def _read_mapping(path) -> dict:
-    try:
-        m = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise DataError(f"The column mapping is not valid YAML ({e}).", where=str(path)) from None
-    if not isinstance(m, dict) or "joints" not in m or "points" not in m:
-        raise DataError("The column mapping needs `joints:` and `points:`.", where=str(path),
-                        fix="see docs/formats/03_collect.md#generic.")
-    return m
-
-
 _inputs.register(
     _inputs.InputKind(STEP, "measurements", "Measurements (joints + instrument in one file)",
                       read=lambda p: read_measurements(p)[1],
@@ -85,7 +73,7 @@ _inputs.register(
                       read=_check_generic, sniff=None, required=False, roles=ROLES,
                       anchor="generic", describe=lambda t: f"{len(t.df)} rows"),
     _inputs.InputKind(STEP, "mapping", "Column mapping (YAML) of the generic CSV",
-                      read=_read_mapping, sniff=lambda p: Path(p).suffix in (".yaml", ".yml"),
+                      read=read_mapping, sniff=lambda p: Path(p).suffix in (".yaml", ".yml"),
                       required=False, anchor="generic"),
 )
 
@@ -238,28 +226,6 @@ def sources(cell) -> dict:
     return out
 
 
-def _read_source(cell, src: dict, model):
-    if src["kind"] == "paired":
-        ms = read_paired(cell.raw_path(src["pair"]["joint_log"]),
-                         cell.raw_path(src["pair"]["instrument"]), joint_names=model.joint_names)
-    elif src["kind"] == "generic":
-        maps = _inputs.inputs(cell, STEP, "mapping")
-        if not maps:
-            raise CellError(f"{STEP}: the generic CSV needs its column mapping.",
-                            where=f"raw/{STEP}/mapping/", fix="import the YAML mapping: "
-                            + _inputs.import_hint(cell, STEP, _inputs.kind(STEP, "mapping")))
-        _, ms = read_measurements(cell.raw_path(src["files"][0]),
-                                  mapping=_read_mapping(cell.raw_path(maps[-1])))
-    else:
-        _, ms = read_measurements(cell.raw_path(src["files"][0]), joint_names=model.joint_names)
-    ms.source = " + ".join(src["files"])
-    if list(ms.joint_names) != list(model.joint_names):
-        raise DataError(f"The file's joints {ms.joint_names} are not the model's "
-                        f"{list(model.joint_names)}.", where=ms.source,
-                        fix="export the model's joints, in any order, named as in the model.")
-    return ms
-
-
 def split_ids(pose_ids, fraction: float = SPLIT_FRACTION, seed: int = SPLIT_SEED) -> np.ndarray:
     """The pose ids held out for validation: a seeded random ``fraction`` of them (sorted)."""
     ids = np.asarray(pose_ids)
@@ -284,7 +250,7 @@ def load_sets(cell, model=None) -> Loaded:
     """Read the stored files of ``raw/03_collect/`` through the readers and clean them."""
     model = model if model is not None else cell.model()
     srcs = sources(cell)
-    raw = {role: _read_source(cell, s, model) for role, s in srcs.items() if role in ROLES}
+    raw = {role: read_source(cell, s, model) for role, s in srcs.items() if role in ROLES}
     split = None
     if "validation" not in raw:
         ms = raw["train"]
@@ -346,26 +312,6 @@ def result_record(cell, loaded: Loaded, planned: Planned | None, level: str) -> 
               "n_poses": len(plan_.q) if plan_ is not None else
               int(sum(ms.n_poses for ms in loaded.cleaned.values()))}
     return {"summary": summary, "data": data, "parameters": params}
-
-
-def collected_sets(cell, model=None) -> dict:
-    """The cleaned training and validation sets of the Collect step (for Identify).
-
-    The raw files are read again through the readers, the recorded split and exclusions
-    re-applied, so the sets are exactly those the Collect step reported.
-    """
-    res = cell.require(STEP, for_step="04_identify")
-    model = model if model is not None else cell.model()
-    split = res.data.get("split")
-    out = {}
-    for role, src in res.data["sources"].items():
-        ms = _read_source(cell, src, model)
-        if split:
-            is_val = np.isin(ms.pose_ids, split["validation_pose_ids"])
-            ms = ms.subset(is_val if role == "validation" else ~is_val)
-        excluded = {int(r["pose_id"]) for r in res.data["excluded"].get(role, [])}
-        out[role] = ms.subset(~np.isin(ms.pose_ids, list(excluded)))
-    return out
 
 
 def acceptance_facts(cell, model, loaded: Loaded, planned: Planned | None = None

@@ -227,7 +227,7 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", smoke: bool = False,
         executed.append(out)
     pdf = None
     if report:
-        from calibkit.report import build_report
+        from calibkit.report.builder import build_report
 
         pdf = Path(build_report(Cell.open(cell_dir)))
     total = time.perf_counter() - t_all

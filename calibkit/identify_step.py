@@ -17,7 +17,7 @@ import pandas as pd
 
 from calibkit.cell_config import accuracy_goal_mm
 from calibkit import seal
-from calibkit.collect import collected_sets
+from calibkit.collected import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 from calibkit.identify.choice import choose_level, describe_choice
 from calibkit.identify.compliance import gravity_model

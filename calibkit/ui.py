@@ -282,7 +282,7 @@ def fit_poses(cell, model=None):
     not run): what the hold-out / test poses must not contain."""
     if not cell.has_result("03_collect"):
         return None
-    from calibkit.collect import collected_sets
+    from calibkit.collected import collected_sets
     return collected_sets(cell, model).get("train").q
 
 

@@ -279,7 +279,7 @@ def test_full_step_result_compiles_into_the_report(tmp_path, cell_and_operator):
     """A result with frames, budget and portability renders and compiles (typst) into the PDF."""
     pytest.importorskip("typst")
     from calibkit.cell import Cell
-    from calibkit.report import build_report
+    from calibkit.report.builder import build_report
 
     vc, op, fit = cell_and_operator
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=11)

@@ -210,7 +210,7 @@ def run_step(cell, files, setup: str | None = None, robot_sigma=None,
         Bad files, degenerate motions, directions contradicting the file, every solver failing.
     """
     from calibkit import vision
-    from calibkit.tcp import model_for_cell
+    from calibkit.tcp.controller import model_for_cell
 
     cm = model_for_cell(cell)
     views = assemble(files, cm.model)

@@ -342,7 +342,7 @@ def write_sweeps(df: pd.DataFrame, joint_names, comment: str | None = None) -> s
 # ------------------------------------------------------------------------------ plan
 def write_sweep_plan(plan: pd.DataFrame, joint_names, path) -> Path:
     """Write a sweep plan (``sweep``, ``index``, joints in rad) as the plan CSV (deg)."""
-    from calibkit.cell import atomic_write_bytes
+    from calibkit.atomic import atomic_write_bytes
 
     out = pd.DataFrame({"sweep": plan["sweep"].to_numpy(), "point": plan["index"].to_numpy(int)})
     for j in joint_names:

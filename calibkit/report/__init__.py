@@ -221,8 +221,7 @@ def section_for(step: str) -> SectionFn:
     return SECTIONS.get(step, generic_section)
 
 
-from calibkit.report.builder import build_report  # noqa: E402  (needs the helpers above)
 
-__all__ = ["SECTIONS", "Markup", "build_report", "code", "escape", "fmt", "format_summary_item",
+__all__ = ["SECTIONS", "Markup", "code", "escape", "fmt", "format_summary_item",
            "generic_section", "headline", "image", "register_section", "section_for", "split_key",
            "table", "typst_str", "verdict"]

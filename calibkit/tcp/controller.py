@@ -103,7 +103,7 @@ class ControllerModel:
 def model_for_cell(cell) -> ControllerModel:
     """The model a cell's TCP and frames are taught with: calibrated if 04_identify ran.
 
-    The calibration is read with :func:`calibkit.identify_step.calibration` (the calibrated MDH
+    The calibration is read with :func:`calibkit.calibrated.calibration` (the calibrated MDH
     export in ``steps/04_identify``, compliance, payload, instrument frame); a result without
     that export falls back to its identified parameters ``data["params"]`` (name → value). The
     positioning accuracy is the hold-out RMS ``summary["validation_rms_mm"]``.
@@ -127,16 +127,16 @@ def model_for_cell(cell) -> ControllerModel:
     acc = s.get("validation_rms_mm")
     acc = None if acc is None else float(acc)
     try:
-        from calibkit.identify_step import calibration
+        from calibkit.calibrated import calibration
 
         cal = calibration(cell)
         if cal.model.joint_names != nominal.joint_names:
             raise KeyError("joint names differ")
         return ControllerModel(cal.model, f"calibrated (04_identify, level {level})",
-                               cal.compliance, nominal, acc, float(cal.payload_kg),
-                               np.asarray(cal.payload_com, float), res,
+                               cal.compliance, nominal, acc, float(d["payload_kg"]),
+                               np.asarray(d["payload_com"], float), res,
                                notes=["calibrated model from 04_identify's MDH export"],
-                               instrument2base=np.asarray(cal.instrument2base, float))
+                               instrument2base=np.asarray(d["instrument2base"], float))
     except (ImportError, CalibkitError, KeyError, TypeError, ValueError, OSError) as e:
         reason = f"{type(e).__name__}: {e}"
     params = d.get("params")

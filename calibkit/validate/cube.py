@@ -129,7 +129,7 @@ class Reachability:
         q = np.atleast_2d(q)
         if self.instrument is None:
             return np.ones(len(q), bool)
-        from calibkit.poses import segment_distance
+        from calibkit.poses.feasibility import segment_distance
 
         F = self.model.joint_frames(q)
         out = np.ones(len(q), bool)

@@ -81,7 +81,7 @@ def write_test_programs(directory, plan: CubePlan, joint_names, q_after=None,
     """
     from pathlib import Path
 
-    from calibkit.poses import write_plan_csv
+    from calibkit.poses.plan_csv import write_plan_csv
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)

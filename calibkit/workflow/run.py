@@ -110,7 +110,7 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
             echo(f"  {step} done ({timings[step]:.0f} s)")
     pdf = None
     if report:
-        from calibkit.report import build_report
+        from calibkit.report.builder import build_report
 
         pdf = build_report(cell)
         echo(f"report: {pdf}")
