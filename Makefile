@@ -36,5 +36,5 @@ lab: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=notebooks $(LAB_FLAGS)
 
 clean-notebooks: $(STAMP)
-	$(BIN)/python -m calibkit.notebook strip notebooks/*.ipynb
+	$(BIN)/python -m calibkit.workflow.notebook strip notebooks/*.ipynb
 

@@ -2,7 +2,7 @@
 
 Desired tool poses (what a CAD program asks for: nominal FK of reachable joints) are sent
 (a) as they are, to a controller running the nominal model, and (b) compensated with
-:func:`calibkit.compensate.compensate_targets` (IK on the calibrated model, FK on the nominal).
+:func:`calibkit.core.compensate.compensate_targets` (IK on the calibrated model, FK on the nominal).
 The virtual robot executes them; the tracker measures where the target really lands, compared
 with where it was wanted (base frame of the identification). Goal: compensated RMS within 1.2×
 the identification's hold-out RMS.
@@ -18,9 +18,9 @@ import argparse
 
 import numpy as np
 
-from calibkit.compensate import compensate_targets
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
+from calibkit.core.compensate import compensate_targets
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import SimConfig, VirtualCell
 
 

@@ -10,7 +10,7 @@ hold-out RMS went 0.69 mm frames → 1.48 offsets → 2.63 mm full, with no warn
   lie within a narrow band around their median; the test poses are the others of C.
 
 Per level: parameters, condition number, training, cross-validated and hold-out RMS (mm), then
-calibkit's choice (:func:`calibkit.identify.choice.choose_level`: never worse than frames-only
+calibkit's choice (:func:`calibkit.core.identification.choice.choose_level`: never worse than frames-only
 on hold-out, one-SE rule on CV) beside the unguarded ``full`` fit, and the warnings raised.
 
 Run::
@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.identify import cross_validate, identify_and_evaluate
-from calibkit.identify.choice import choose_level, describe_choice
+from calibkit.core.identification import cross_validate, identify_and_evaluate
+from calibkit.core.identification.choice import choose_level, describe_choice
 from calibkit.io import read_measurements
-from calibkit.kinematics import load_model
+from calibkit.core.kinematics import load_model
 
 LEVELS = ("frames", "offsets", "full")
 

@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 
 import calibkit
-from calibkit import handeye as he
-from calibkit import vision as vi
+from calibkit.steps import handeye as he
+from calibkit.core import vision as vi
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.camera import capture_session, default_intrinsics, make_rig
 

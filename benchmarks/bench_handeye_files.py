@@ -1,6 +1,6 @@
 """Step 07 on files: the sample session (error against the seed-7 truth) and the public real
 pose files (IPA D tracker pairs, FIGAROH UR10e board poses), each through
-:func:`calibkit.handeye.run_step` on a real-type cell.
+:func:`calibkit.steps.handeye.run_step` on a real-type cell.
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_handeye_files.py``
 """
@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit import handeye as he
+from calibkit.steps import handeye as he
 from calibkit.cell import Cell
-from calibkit.collect import virtual_cell
+from calibkit.steps.collect.step import virtual_cell
 from calibkit.sim.camera import make_rig
 from calibkit.workflow.acquire import acquire
 

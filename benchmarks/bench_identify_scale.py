@@ -25,8 +25,8 @@ import numpy as np
 import scipy.optimize
 from threadpoolctl import threadpool_limits
 
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import SimConfig, VirtualCell
 
 

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from calibkit.identify import LEVELS, identify
-from calibkit.kinematics import load_model
+from calibkit.core.identification import LEVELS, identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import SimConfig, VirtualCell
 
 

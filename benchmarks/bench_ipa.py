@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.identify import identify
+from calibkit.core.identification import identify
 from calibkit.io import read_measurements
-from calibkit.kinematics import load_model
+from calibkit.core.kinematics import load_model
 
 
 def _data_dir():

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 import calibkit
-from calibkit import iso9283, validate as V
+from calibkit.core import iso9283
+from calibkit.steps import validate as V
 from calibkit.workflow.virtual import validate as W
 from calibkit.sim import VirtualCell
 
@@ -76,7 +77,7 @@ def real(train: int = 500) -> None:
     if not (d / "measurements_iso_cubes_D.csv").is_file():
         print("\n3. IPA UR10: dataset not found, skipped")
         return
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
     from calibkit.io import read_ipa
 
     m = calibkit.load_model("ur10")

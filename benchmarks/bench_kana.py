@@ -4,7 +4,7 @@
 The oracle
     The "factory-calibrated controller" is the virtual cell's true robot
     (:class:`calibkit.sim.TrueRobot`, pinocchio on perturbed joint placements): for a commanded
-    joint vector it reports the true 6-D tool pose (:func:`calibkit.oracle.virtual_oracle`). No
+    joint vector it reports the true 6-D tool pose (:func:`calibkit.core.oracle.virtual_oracle`). No
     tracker, no noise: the controller's internal model is deterministic.
 
 The true robot (``SimConfig.error_free()`` plus three geometric errors, documented here)
@@ -35,7 +35,7 @@ Work volume and test set
 Errors are tool-position errors |p_oracle − p_model| at the test joint vectors (mm).
 
 Full identification (baseline in the same run)
-    ``calibkit.identify.identify(nominal, ms, level="full")`` on the same training poses, with
+    ``calibkit.core.identification.identify(nominal, ms, level="full")`` on the same training poses, with
     a MeasurementSet whose instrument frame is the base frame and whose points are the oracle
     tool origin plus three points 0.1 m along the tool's x, y, z axes (they carry the
     orientation). Its test figures use ``IdentificationResult.evaluate`` on the same 20 poses
@@ -55,11 +55,11 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from calibkit import se3
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
-from calibkit.measurements import MeasurementSet
-from calibkit.oracle import identify_from_oracle, virtual_oracle
+from calibkit.core import se3
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
+from calibkit.core.measurements import MeasurementSet
+from calibkit.core.oracle import identify_from_oracle, virtual_oracle
 from calibkit.sim import SimConfig, TrueRobot
 
 PAPER = {"before": (13.52, 11.44, 1.21), "angular": (8.52, 7.08, 0.80),

@@ -7,7 +7,7 @@ Each figure is printed beside a baseline computed in the same run:
    error left without mastering (the true zero error itself).
 2. **Zero change after a motor replacement** (circle-point against the previous mastering,
    default tracker, 20 points per sweep; goal ≤ 0.005° per joint) —
-   :func:`calibkit.mastering.zero_shifts` (all-joint fit, then the changed joints refitted with
+   :func:`calibkit.steps.master.zero_shifts` (all-joint fit, then the changed joints refitted with
    the others held), against the naive estimate from the swept joint's own circle (phase
    change of its SMR points), each joint shifted in turn; with the cell's SMR and with an SMR
    100 mm off the flange axis.
@@ -15,7 +15,7 @@ Each figure is printed beside a baseline computed in the same run:
    product-of-exponentials refinement against the single-circle plane fits.
 4. **Time constant** (goal within 10 %) — the shared-τ first-order fit against the best single
    axis's own fit.
-5. **Real data** — :func:`calibkit.thermal.drift_from_log` on the IPA UR10 series B, C, D
+5. **Real data** — :func:`calibkit.steps.warmup.drift_from_log` on the IPA UR10 series B, C, D
    (temperature column, no repeated pose, mangled timestamps), after a frames-only
    registration and after a full identification.
 6. **Files** — the sample session (``sample_data/01_master``) through the readers and the step
@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 import calibkit
-from calibkit import mastering as M
-from calibkit import thermal as TH
+from calibkit.steps import master as M
+from calibkit.steps import warmup as TH
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.workflow.virtual import master as V
 from calibkit.workflow.virtual.warmup import drift_series

@@ -3,7 +3,7 @@
 A real arm's nominal model misses by 0.5–2 mm; this benchmark checks the virtual cell does too.
 The tracker pose and the SMR offset are unknown, so "misses" is measured after a frames-only
 registration: tracker2base (6) and the SMR position in the tool (3) are fitted with the nominal
-kinematics (``calibkit.identify.identify(level="frames")``); the residual norms are what the
+kinematics (``calibkit.core.identification.identify(level="frames")``); the residual norms are what the
 kinematic errors leave. The baseline in the same run is the tracker noise floor: the same fit
 on a cell whose robot *is* its nominal model (``SimConfig.error_free()``).
 
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import argparse
 
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import SimConfig, VirtualCell
 
 

@@ -33,12 +33,12 @@ import warnings
 
 import numpy as np
 
-from calibkit.excitation import design_excitation
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
-from calibkit.payload import (InertialParameters, PayloadWarning, ft_pose_plan, identify_payload,
+from calibkit.steps.payload.excitation import design_excitation
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
+from calibkit.steps.payload import (InertialParameters, PayloadWarning, ft_pose_plan, identify_payload,
                               identify_payload_ft)
-from calibkit.payload.inertia import _phi_consistency
+from calibkit.steps.payload.inertia import _phi_consistency
 from calibkit.sim import VirtualCell
 from calibkit.sim.dynamics import (DynamicsConfig, FTSensor, JointTorqueSensor, demo_tool,
                                    measure_static_wrenches)

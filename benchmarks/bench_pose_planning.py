@@ -39,9 +39,9 @@ import time
 
 import numpy as np
 
-from calibkit import poses
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
+from calibkit.steps.collect import poses
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import SimConfig, VirtualCell
 
 

@@ -28,11 +28,11 @@ import warnings
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibkit import frames as F
-from calibkit import se3
-from calibkit import tcp as T
-from calibkit.identify import identify
-from calibkit.kinematics import load_model
+from calibkit.core import frames as F
+from calibkit.core import se3
+from calibkit.steps import tcp_frames as T
+from calibkit.core.identification import identify
+from calibkit.core.kinematics import load_model
 from calibkit.sim import VirtualCell
 from calibkit.sim.touch import TouchOperator, VirtualFixture, VirtualWorld
 

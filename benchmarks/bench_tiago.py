@@ -6,7 +6,7 @@ validation day. Position error norm of point 1, RMS in mm; solve time of each in
 (calibkit: the whole ``identify`` call — registration start, rank test, PRESS parameter
 selection, LM, covariance;
 FIGAROH: ``solve()``), both with one BLAS thread (calibkit sets that itself, see
-``calibkit.threads``; FIGAROH is run under the same limit so that the ratio compares the
+``calibkit.core.threads``; FIGAROH is run under the same limit so that the ratio compares the
 methods, not the BLAS configuration). Then calibkit with all four hand points (the full 6-D
 pose FIGAROH discards), and with the validation frames re-registered (``--reregister-eval``).
 
@@ -26,9 +26,9 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from calibkit.identify import identify, not_selected
+from calibkit.core.identification import identify, not_selected
 from calibkit.io import read_measurements
-from calibkit.kinematics import load_model
+from calibkit.core.kinematics import load_model
 
 JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
 PUBLISHED = {"frames": (3.37, 4.87), "offsets": (2.88, 4.23), "full": (1.68, 3.22)}

@@ -3,8 +3,8 @@
 The public entry points are re-exported here; see ``docs/architecture.md``.
 """
 
-from calibkit.errors import CalibkitError, CellError, DataError, ModelError
-from calibkit.kinematics import KinematicModel, load_model
+from calibkit.core.errors import CalibkitError, CellError, DataError, ModelError
+from calibkit.core.kinematics import KinematicModel, load_model
 
 __version__ = "0.1.0"
 

@@ -1,6 +1,6 @@
 """``python -m calibkit`` = the ``calibkit`` command."""
 import sys
 
-from calibkit.cli import main
+from calibkit.workflow.cli import main
 
 sys.exit(main())

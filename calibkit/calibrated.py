@@ -22,7 +22,7 @@ class Calibration:
 
     Attributes
     ----------
-    model : calibkit.kinematics.KinematicModel
+    model : calibkit.core.kinematics.KinematicModel
         The calibrated model (its MDH export).
     level : str
         The identification level chosen (``"full"`` …).
@@ -46,7 +46,7 @@ def calibration(cell) -> Calibration | None:
     CalibkitError
         The result exists but its model file cannot be read (``calibkit status`` says why).
     """
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     if not cell.has_result(IDENTIFY_STEP):
         return None

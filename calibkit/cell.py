@@ -39,8 +39,8 @@ import numpy as np
 import yaml
 
 from calibkit import seal
-from calibkit.atomic import CellWriteError, atomic_write_bytes, sha256_file  # noqa: F401 (re-exported)
-from calibkit.errors import CellError
+from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file# noqa: F401 (re-exported)
+from calibkit.core.errors import CellError
 
 SCHEMA = "calibkit.result/1"
 CELL_SCHEMA = "calibkit.cell/1"
@@ -404,7 +404,7 @@ class Cell:
 
     @property
     def scenario(self) -> str | None:
-        """Training scenario of a virtual cell (see :mod:`calibkit.scenarios`), or None."""
+        """Training scenario of a virtual cell (see :mod:`calibkit.workflow.scenarios`), or None."""
         v = self.config.get("virtual")
         return v.get("scenario") if isinstance(v, dict) else None
 
@@ -460,7 +460,7 @@ class Cell:
         given = {k: v for k, v in (self.config.get("tool") or {}).items() if v is not None}
         out = {}
         if self.virtual_seed is not None:
-            from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
+            from calibkit.sim.tool import declared_tool# lazy: only virtual cells need the sim
 
             out = declared_tool(self.virtual_seed)
         out.update(given)
@@ -490,8 +490,8 @@ class Cell:
         return sha256_bytes(blob)
 
     def model(self):
-        """The nominal robot model, via :func:`calibkit.kinematics.load_model`."""
-        from calibkit.kinematics import load_model  # lazy: cell.py does not need the math core
+        """The nominal robot model, via :func:`calibkit.core.kinematics.load_model`."""
+        from calibkit.core.kinematics import load_model# lazy: cell.py does not need the math core
         r = self.robot
         return load_model(self.model_source(), base_frame=r.get("base_frame"),
                           tool_frame=r.get("tool_frame"), joints=r.get("joints"))

@@ -3,7 +3,7 @@
 A real cell's settings are its own: the accuracy goal agreed with the customer, the measuring
 instrument and its MPE, the payload and TCP the controller declares, the hand-eye board, the
 site. ``calibkit new`` writes the ones given as options and leaves the others as marked blanks
-(``null``); the step that needs a blank raises a :class:`~calibkit.errors.CellError` naming the
+(``null``); the step that needs a blank raises a :class:`~calibkit.core.errors.CellError` naming the
 ``cell.yaml`` key and the ``calibkit new`` option (:func:`need`). A virtual cell keeps the
 defaults of the demo. Every key is documented in ``docs/cell_yaml.md``.
 """
@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 __all__ = ["OPTIONS", "need", "real_cell_sections", "parse_board", "parse_xyz", "site", "board",
            "accuracy_goal_mm", "instrument", "tracker_rough_setup", "annotate_yaml"]
@@ -162,7 +162,7 @@ def tracker_rough_setup(cell) -> dict | None:
         return {"position_m": inst["position_m"], "target_offset_m": inst["target_offset_m"],
                 "target_normal": inst.get("target_normal", [0.0, 0.0, 1.0])}
     if cell.virtual_seed is not None:
-        from calibkit.sim.setup import tape_measured_tracker  # lazy: only virtual cells
+        from calibkit.sim.setup import tape_measured_tracker# lazy: only virtual cells
 
         return tape_measured_tracker(cell.model(), cell.virtual_seed)
     return None

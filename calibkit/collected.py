@@ -13,7 +13,7 @@ import numpy as np
 import yaml
 
 from calibkit import inputs as _inputs
-from calibkit.errors import CellError, DataError
+from calibkit.core.errors import CellError, DataError
 from calibkit.io import read_measurements
 from calibkit.io.paired import read_paired
 

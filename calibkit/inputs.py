@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from calibkit.cell import STEPS, sha256_bytes
-from calibkit.errors import CalibkitError, CellError, DataError
+from calibkit.core.errors import CalibkitError, CellError, DataError
 
 __all__ = ["InputKind", "register", "kinds", "kind", "step_name", "SHORT_NAMES", "import_file",
            "store_input", "inputs", "input_paths", "missing", "input_rows", "load_all",
@@ -41,10 +41,10 @@ _ALIASES = {"tcp": "05_tcp_frames", "frames": "05_tcp_frames", "mastering": "01_
 
 #: The packages whose import registers each step's input kinds (see :func:`load_all`).
 STEP_MODULES: dict[str, str] = {
-    "01_master": "calibkit.mastering", "02_warmup": "calibkit.thermal",
-    "03_collect": "calibkit.collect", "04_identify": "calibkit.identify_step",
-    "05_tcp_frames": "calibkit.tcp", "06_payload": "calibkit.payload",
-    "07_handeye": "calibkit.handeye", "08_validate": "calibkit.validate",
+    "01_master": "calibkit.steps.master", "02_warmup": "calibkit.steps.warmup",
+    "03_collect": "calibkit.steps.collect.step", "04_identify": "calibkit.steps.identify.step",
+    "05_tcp_frames": "calibkit.steps.tcp_frames", "06_payload": "calibkit.steps.payload",
+    "07_handeye": "calibkit.steps.handeye", "08_validate": "calibkit.steps.validate",
 }
 
 

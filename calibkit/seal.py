@@ -26,7 +26,7 @@ import os
 from pathlib import Path
 from typing import Mapping
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 SEAL = "seal.json"
 SEAL_SCHEMA = "calibkit.seal/1"

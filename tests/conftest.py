@@ -40,7 +40,7 @@ def virtual_cell(virtual_cell_factory):
 
 class NotebookRunner:
     """Runs the ordered notebooks (``notebooks/NN_*.ipynb``) headless over one cell, in ``NN``
-    order, each at most once, in smoke mode (``calibkit.demo.execute_notebook``).
+    order, each at most once, in smoke mode (``calibkit.workflow.demo.execute_notebook``).
 
     ``run_through(target)`` runs every notebook up to ``target`` (a path or a file name) not
     yet run and returns the seconds ``target`` took, or raises its own error. An earlier
@@ -50,7 +50,7 @@ class NotebookRunner:
 
     def __init__(self, cell_path: str | os.PathLike, out_dir: str | os.PathLike,
                  env: dict[str, str] | None = None):
-        from calibkit.demo import list_notebooks
+        from calibkit.workflow.demo import list_notebooks
 
         self.notebooks = list_notebooks(NOTEBOOKS_DIR)
         self.out_dir = Path(out_dir)
@@ -58,7 +58,7 @@ class NotebookRunner:
         self.outcome: dict[str, float | BaseException] = {}
 
     def run_through(self, target: str | os.PathLike) -> float:
-        from calibkit.demo import execute_notebook
+        from calibkit.workflow.demo import execute_notebook
 
         name = Path(target).name
         for path in self.notebooks:

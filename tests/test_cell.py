@@ -12,7 +12,7 @@ import yaml
 
 import calibkit.cell as cellmod
 from calibkit.cell import PREREQUISITES, SCHEMA, STEPS, Cell, atomic_write_bytes, to_jsonable
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 
 @pytest.fixture
@@ -101,8 +101,8 @@ def test_open_malformed_cell_yaml(tmp_path):
 
 
 def test_model_loads_through_kinematics(cell):
-    """cell.model() loads the recorded robot via calibkit.kinematics.load_model."""
-    pytest.importorskip("calibkit.kinematics")
+    """cell.model() loads the recorded robot via calibkit.core.kinematics.load_model."""
+    pytest.importorskip("calibkit.core.kinematics")
     assert cell.model().n_joints == 6
 
 

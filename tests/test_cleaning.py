@@ -1,4 +1,4 @@
-"""Cleaning of measurement sets and the frames-only registration (calibkit.cleaning)."""
+"""Cleaning of measurement sets and the frames-only registration (calibkit.core.cleaning)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import calibkit
-from calibkit.cleaning import clean, register_frames
-from calibkit.se3 import kabsch
-from calibkit.errors import DataError
-from calibkit.measurements import MeasurementSet
+from calibkit.core.cleaning import clean, register_frames
+from calibkit.core.se3 import kabsch
+from calibkit.core.errors import DataError
+from calibkit.core.measurements import MeasurementSet
 
 DATA = Path(__file__).resolve().parent / "data" / "io"
 

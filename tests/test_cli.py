@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 import calibkit
-from calibkit import cli
+from calibkit.workflow import cli
 from calibkit.cell import Cell
-from calibkit.cli import main
+from calibkit.workflow.cli import main
 
 
 def test_new_status_report(tmp_path, capsys):
@@ -101,11 +101,11 @@ def test_registered_subcommand_runs(capsys, monkeypatch):
 
 
 def test_demo_calls_run_demo_lazily(tmp_path, monkeypatch):
-    """`calibkit demo --out DIR --smoke` calls calibkit.demo.run_demo(DIR, smoke=True)."""
+    """`calibkit demo --out DIR --smoke` calls calibkit.workflow.demo.run_demo(DIR, smoke=True)."""
     calls = []
-    fake = types.ModuleType("calibkit.demo")
+    fake = types.ModuleType("calibkit.workflow.demo")
     fake.run_demo = lambda out, smoke=False: calls.append((out, smoke)) or {"cell": out / "cell"}
-    monkeypatch.setitem(sys.modules, "calibkit.demo", fake)
+    monkeypatch.setitem(sys.modules, "calibkit.workflow.demo", fake)
     assert cli.main(["demo", "--out", str(tmp_path), "--smoke"]) == 0
     assert calls == [(tmp_path, True)]
 
@@ -131,7 +131,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "03_collect"
 def test_identify_on_the_sample_data_matches_the_api(tmp_path, capsys):
     """`calibkit identify` prints the table and writes the JSON the issue specifies, with the
     numbers of the Python API on the same files."""
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
     from calibkit.io import read_measurements
 
     fit, hold = SAMPLE / "ur10e_seed7_fit.csv", SAMPLE / "ur10e_seed7_holdout.csv"

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from calibkit import load_model
-from calibkit.collect import split_ids
-from calibkit.errors import DataError
+from calibkit.steps.collect.step import split_ids
+from calibkit.core.errors import DataError
 from calibkit.io import read_measurements
 from calibkit.io.paired import read_instrument_points, read_joint_log, read_paired
 

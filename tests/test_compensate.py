@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit.compensate import compensate_targets, inverse_kinematics
-from calibkit.identify import identify
+from calibkit.core.compensate import compensate_targets, inverse_kinematics
+from calibkit.core.identification import identify
 from calibkit.sim import SimConfig, VirtualCell
 
 

@@ -1,4 +1,4 @@
-"""Tests of calibkit.frames: registration with scale check, 3-point frames, covariance
+"""Tests of calibkit.core.frames: registration with scale check, 3-point frames, covariance
 propagation (checked by Monte Carlo), the frame chain and the portability demonstration."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import calibkit
-from calibkit import frames as F
-from calibkit import se3
-from calibkit import tcp as T
-from calibkit.errors import CalibkitError, DataError
+from calibkit.core import frames as F
+from calibkit.core import se3
+from calibkit.steps import tcp_frames as T
+from calibkit.core.errors import CalibkitError, DataError
 from calibkit.sim import VirtualCell
 from calibkit.sim.touch import TouchOperator, VirtualFixture, VirtualWorld
 
@@ -279,7 +279,7 @@ def test_full_step_result_compiles_into_the_report(tmp_path, cell_and_operator):
     """A result with frames, budget and portability renders and compiles (typst) into the PDF."""
     pytest.importorskip("typst")
     from calibkit.cell import Cell
-    from calibkit.report.builder import build_report
+    from calibkit.workflow.report_builder import build_report
 
     vc, op, fit = cell_and_operator
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=11)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit import handeye as he
-from calibkit import se3, vision
-from calibkit.errors import DataError
+from calibkit.steps import handeye as he
+from calibkit.core import se3
+from calibkit.core import vision
+from calibkit.core.errors import DataError
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.camera import capture_session, default_intrinsics, make_rig
 
@@ -307,7 +308,7 @@ def test_eye_to_hand_rendered():
 def test_result_record_and_report_section(rendered, virtual_cell_factory):
     """The record goes into the cell; the report section shows the summary's numbers."""
     from calibkit.report import escape, fmt
-    from calibkit.report.handeye import handeye_section, save_figures
+    from calibkit.steps.handeye.report import handeye_section, save_figures
 
     r = rendered
     cell = virtual_cell_factory("handeye_cell")

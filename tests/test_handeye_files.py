@@ -13,12 +13,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import calibkit
-from calibkit import handeye as he, inputs, se3
+from calibkit import inputs
+from calibkit.steps import handeye as he
+from calibkit.core import se3
 from calibkit.cell import Cell
-from calibkit.errors import CellError, DataError
+from calibkit.core.errors import CellError, DataError
 from calibkit.io.camera import read_image, read_intrinsics, write_intrinsics
 from calibkit.io.handeye import read_handeye_poses, sniff_handeye_poses, write_handeye_poses
-from calibkit.vision import CameraIntrinsics
+from calibkit.core.vision import CameraIntrinsics
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / "sample_data" / "07_handeye"
@@ -211,7 +213,7 @@ def test_sample_is_what_the_virtual_operator_writes(tmp_path):
 
 
 def _execute(cell, tmp_path):
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
 
     execute_notebook(NB, tmp_path / "executed" / NB.name,
                      env={"CALIBKIT_CELL": str(cell.path), "CALIBKIT_SMOKE": "1",
@@ -302,4 +304,4 @@ def test_step_never_imports_the_simulator():
             a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         assert not [m for m in mods if m and m.startswith("calibkit.sim")], f.name
     sim = (REPO / "calibkit" / "sim" / "camera.py").read_text()
-    assert "calibkit.handeye" not in sim
+    assert "calibkit.steps.handeye" not in sim

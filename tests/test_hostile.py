@@ -23,8 +23,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calibkit.cli import main as cli
-from calibkit.errors import CalibkitError, DataError, ModelError
+from calibkit.workflow.cli import main as cli
+from calibkit.core.errors import CalibkitError, DataError, ModelError
 
 REPO = Path(__file__).resolve().parents[1]
 IPA_D = "ipa-ur10/measurements_iso_cubes_D.csv"
@@ -61,9 +61,9 @@ def _write_ipa(df, path) -> Path:
 
 
 def _identify_file(path, model="ur10", **kw):
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
     from calibkit.io import read_measurements
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     m = load_model(model, **kw)
     _, ms = read_measurements(path, joint_names=m.joint_names)
@@ -127,9 +127,9 @@ def test_class1_positions_in_cm(public_datasets, tmp_path):
 
 def test_class1_tiago_in_mm_and_swapped(public_datasets, tmp_path):
     """FIGAROH mocap points scaled (mm where m) or joints swapped: caught on another robot."""
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
     from calibkit.io import read_measurements
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     m = load_model(str(public_datasets / TIAGO_URDF), tool_frame="wrist_ft_tool_link",
                    joints=TIAGO_JOINTS.split(","))
@@ -207,7 +207,7 @@ URDF_CASES = {
 def test_class2_bad_urdf_is_a_model_error(public_datasets, tmp_path, case):
     """Checked before pinocchio: a ModelError naming the joint/link (was signal 11 for loops,
     LinAlgError for a zero axis, accepted for a 65.9 m origin)."""
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     edit, words = URDF_CASES[case]
     p = _urdf_variant(public_datasets, tmp_path, case, edit)
@@ -223,7 +223,7 @@ def test_class2_loop_urdf_cli_no_segfault(public_datasets, tmp_path, cmd):
     args = (["new", str(tmp_path / "cell"), "--urdf", str(p), "--tool-frame", "tool0"]
             if cmd == "new" else ["identify", "--model", str(p), "--tool-frame", "tool0",
                                   "--data", str(public_datasets / IPA_D)])
-    r = subprocess.run([sys.executable, "-m", "calibkit.cli", *args], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "calibkit.workflow.cli", *args], capture_output=True,
                        text=True, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert r.stderr.startswith("error: ") and "loop_joint" in r.stderr, r.stderr
@@ -231,7 +231,7 @@ def test_class2_loop_urdf_cli_no_segfault(public_datasets, tmp_path, cmd):
 
 def test_class2_urdfdom_noise_silenced(public_datasets, tmp_path, capfd):
     """urdfdom's C++ lines do not precede calibkit's message; they are inside it."""
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     p = _urdf_variant(public_datasets, tmp_path, "hinge", lambda t: t.replace(
         '<joint name="elbow_joint" type="revolute">', '<joint name="elbow_joint" type="hinge">'))
@@ -282,9 +282,9 @@ def test_class4_identify_options_refused(public_datasets, capsys, argv, words):
 
 
 def test_class4_payload_refused_by_the_api():
-    from calibkit.identify import identify
-    from calibkit.kinematics import load_model
-    from calibkit.measurements import MeasurementSet
+    from calibkit.core.identification import identify
+    from calibkit.core.kinematics import load_model
+    from calibkit.core.measurements import MeasurementSet
 
     m = load_model("ur10e")
     q = np.random.default_rng(0).uniform(-1, 1, (30, 6))
@@ -338,7 +338,7 @@ def test_class3_broken_cell_yaml(tmp_path, capsys, text, words):
 
 def test_class4_status_says_model_file_is_gone(public_datasets, tmp_path):
     """`calibkit status` names the missing model file (before: nothing)."""
-    from calibkit.cli import format_status
+    from calibkit.workflow.cli import format_status
 
     c = _cell(tmp_path, robot=None, model_file=public_datasets / "kinova-gen3/gen3_nominal.yaml")
     c.write_result("03_collect", {"n_poses": 3})
@@ -513,8 +513,8 @@ def _notebook(path, sources):
 def test_class8_idle_kernel_restarted_once(tmp_path, monkeypatch):
     """A kernel idle on a cell (no message, no CPU) is killed within seconds and the notebook
     re-run once; the run goes on."""
-    import calibkit.watchdog as wd
-    from calibkit.demo import execute_notebook
+    import calibkit.workflow.watchdog as wd
+    from calibkit.workflow.demo import execute_notebook
 
     monkeypatch.setattr(wd, "IDLE_S", 3.0)
     marker = tmp_path / "stalled-once"
@@ -529,8 +529,8 @@ def test_class8_idle_kernel_restarted_once(tmp_path, monkeypatch):
 
 
 def test_class8_stall_twice_fails_naming_cell(tmp_path, monkeypatch):
-    import calibkit.watchdog as wd
-    from calibkit.demo import execute_notebook
+    import calibkit.workflow.watchdog as wd
+    from calibkit.workflow.demo import execute_notebook
 
     monkeypatch.setattr(wd, "IDLE_S", 3.0)
     nb = _notebook(tmp_path / "02_y.ipynb", ["x = 1", "import time\ntime.sleep(120)"])

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit import observability
-from calibkit.identify import identify, level_parameters, position_error_stats
-from calibkit.measurements import MeasurementSet
+from calibkit.core import observability
+from calibkit.core.identification import identify, level_parameters, position_error_stats
+from calibkit.core.measurements import MeasurementSet
 from calibkit.sim import SimConfig, VirtualCell
 
 
@@ -77,7 +77,7 @@ def test_residual_jacobian_matches_finite_differences(ur10e):
     cell, tr, _ = measured(model, SimConfig(), n_train=8, n_val=1, seed=3, payload=5.0)
     tr2 = MeasurementSet(tr.joint_names, tr.q, np.stack([tr.points[:, 0], tr.points[:, 0] + 0.01], 1))
     captured = {}
-    import calibkit.identify.solver as ident  # the module whose _solve the stages call
+    import calibkit.core.identification.solver as ident  # the module whose _solve the stages call
 
     real = ident._solve
 
@@ -221,7 +221,7 @@ def test_position_error_stats_known_answer():
 
 def test_six_dof_probe_orientation_is_fitted_and_jacobian_exact(ur10e):
     """6-DoF probe: orientation residuals fitted (target rotation found), analytic = FD Jacobian."""
-    import calibkit.identify.solver as ident  # the module whose _solve the stages call
+    import calibkit.core.identification.solver as ident  # the module whose _solve the stages call
 
     cell = VirtualCell(ur10e, seed=4, config=SimConfig().with_(compliance=False), six_dof=True)
     tr = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(40)))
@@ -320,8 +320,8 @@ def test_explicit_parameter_subset(ur10e, rigid_cell):
 def test_closed_form_registration_recovers_frames_exactly(ur10e):
     """Noise-free points on a known tool offset in a known instrument frame: the linear start
     (general 3×3 matrix, projected onto SO(3)) recovers both to round-off in one round."""
-    from calibkit import se3
-    from calibkit.identify import closed_form_registration
+    from calibkit.core import se3
+    from calibkit.core.identification import closed_form_registration
 
     rng = np.random.default_rng(0)
     q = rng.uniform(-2, 2, size=(40, 6))
@@ -386,7 +386,7 @@ def test_identify_runs_with_one_blas_thread_and_restores_the_callers(ur10e, rigi
 
 
 def test_selection_views(ur10e, rigid_cell):
-    from calibkit import identify_step
+    from calibkit.steps.identify import step as identify_step
 
     _, tr, _ = rigid_cell
     sel = identify(ur10e, tr, "full")
@@ -417,7 +417,7 @@ def test_level_choice_never_worse_than_nominal_with_the_margin_stated():
     """choose_level: a level worse than frames-only on hold-out is excluded with the reason in
     words; among the rest the lowest CV wins, each other level's gap stated with its (paired)
     SE."""
-    from calibkit.identify.choice import choose_level, describe_choice
+    from calibkit.core.identification.choice import choose_level, describe_choice
 
     rng = np.random.default_rng(0)
     base = rng.uniform(1, 2, 40)
@@ -446,8 +446,8 @@ def test_level_choice_never_worse_than_nominal_with_the_margin_stated():
 def test_extrapolation_and_condition_warnings(ur10e, rigid_cell):
     """Training poses that move only three joints: the evaluation over the workspace warns, per
     joint, with the fraction of poses outside the training ranges (the validity region)."""
-    from calibkit.identify import identify_and_evaluate
-    from calibkit.identify.choice import condition_warning, extrapolation
+    from calibkit.core.identification import identify_and_evaluate
+    from calibkit.core.identification.choice import condition_warning, extrapolation
 
     cell, tr, va = rigid_cell
     q = tr.q.copy()
@@ -464,7 +464,7 @@ def test_extrapolation_and_condition_warnings(ur10e, rigid_cell):
 
 
 def _no_masses(model):
-    from calibkit.kinematics import KinematicModel
+    from calibkit.core.kinematics import KinematicModel
     return KinematicModel(model.name + "_no_masses", model.joints, model.base_nominal,
                           model.tool_nominal, None)
 
@@ -474,7 +474,7 @@ def test_compliance_without_link_masses_recovers_the_deflection(robot):
     """Lumped gravity compliance (no link masses: an MDH table without masses, the built-in
     ur10): runs, and predicts the virtual cell's deflection at the tool on hold-out poses
     within 10 % (the truth uses the real inertials for ur10e)."""
-    from calibkit.identify.compliance import gravity_model, gravity_torques
+    from calibkit.core.identification.compliance import gravity_model, gravity_torques
 
     true_model = calibkit.load_model(robot)
     model = _no_masses(true_model)
@@ -497,7 +497,7 @@ def test_compliance_without_link_masses_recovers_the_deflection(robot):
 def test_known_evaluation_points_on_tiago(public_datasets):
     """An evaluation set measured on another point of the hand: with that point known in the
     tool frame (eval_points) the error is the calibration's, not the distance between points."""
-    from calibkit.identify import identify_and_evaluate
+    from calibkit.core.identification import identify_and_evaluate
     from calibkit.io import read_measurements
 
     d = public_datasets / "figaroh-tiago"
@@ -514,5 +514,5 @@ def test_known_evaluation_points_on_tiago(public_datasets):
     known = rep["sets"]["p3"]["rms_mm"]
     assert known < 10 < naive and rep["sets"]["p3"]["eval_points_m"] == [p3.tolist()]
     assert known == pytest.approx(res.evaluate(other, points=p3[None])["rms_mm"])
-    with pytest.raises(calibkit.errors.DataError):
+    with pytest.raises(calibkit.core.errors.DataError):
         res.evaluate(other, points=np.zeros((2, 3)))

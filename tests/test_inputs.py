@@ -10,8 +10,8 @@ import pytest
 
 from calibkit import inputs
 from calibkit.cell import Cell
-from calibkit.cli import main
-from calibkit.errors import CalibkitError, CellError, DataError
+from calibkit.workflow.cli import main
+from calibkit.core.errors import CalibkitError, CellError, DataError
 
 
 def _read_marks(path):
@@ -27,7 +27,7 @@ def fake_kinds(monkeypatch):
     """Two kinds of a step with no real inputs of its own (04 reads 03's results)."""
     reg = {k: dict(v) for k, v in inputs._REGISTRY.items()}
     monkeypatch.setattr(inputs, "_REGISTRY", reg)
-    monkeypatch.setitem(inputs.STEP_MODULES, "04_identify", "calibkit.errors")  # no import side
+    monkeypatch.setitem(inputs.STEP_MODULES, "04_identify", "calibkit.core.errors")  # no import side
     inputs.register(
         inputs.InputKind("04_identify", "marks", "reference-mark readings", _read_marks,
                          sniff=lambda p: p.read_text().startswith("joint,angle_deg"),
@@ -139,7 +139,7 @@ def test_run_selects_steps_in_checklist_order():
 
 
 def test_headless_run_never_ticks_a_real_cells_safety_items_unconfirmed(tmp_path, monkeypatch):
-    from calibkit import ui
+    from calibkit.workflow import ui
 
     monkeypatch.setenv("CALIBKIT_AUTO_ACCEPT", "1")
     monkeypatch.delenv("CALIBKIT_CONFIRM", raising=False)
@@ -165,8 +165,8 @@ def test_headless_run_never_ticks_a_real_cells_safety_items_unconfirmed(tmp_path
 def test_report_says_who_ticked_the_manual_items(tmp_path, monkeypatch):
     from types import SimpleNamespace
 
-    from calibkit import ui
-    from calibkit.report.builder import _checklists
+    from calibkit.workflow import ui
+    from calibkit.workflow.report_builder import _checklists
 
     monkeypatch.setenv("CALIBKIT_AUTO_ACCEPT", "1")
     monkeypatch.setenv("CALIBKIT_CONFIRM", "all")

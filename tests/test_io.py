@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit.errors import CalibkitError, DataError
+from calibkit.core.errors import CalibkitError, DataError
 from calibkit.io import (read_calibkit_csv, read_figaroh, read_generic_csv, read_ipa,
                          read_ipa_handeye, read_ipa_transform, read_measurements, sniff_format,
                          write_calibkit_csv)
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 DATA = Path(__file__).resolve().parent / "data" / "io"
 UR = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
@@ -124,7 +124,7 @@ def test_figaroh_ur10_handeye_file(public_datasets):
     raw, ms = read_figaroh(public_datasets / "figaroh-ur10" / "calibration.csv")
     assert ms.n_poses == 23 and ms.joint_names == UR
     assert _is_rotation(ms.rotations)
-    from calibkit.se3 import matrix_from_xyz_rpy
+    from calibkit.core.se3 import matrix_from_xyz_rpy
 
     T = matrix_from_xyz_rpy([0, 0, 0], raw[["phix1", "phiy1", "phiz1"]].iloc[3].to_numpy())
     np.testing.assert_allclose(ms.rotations[3], T[:3, :3], atol=1e-12)
@@ -149,7 +149,7 @@ def test_read_measurements_sniffs_the_real_formats(public_datasets):
 
 def test_ipa_C_frames_only_registration_on_nominal_ur10(public_datasets):
     """Series C on the nominal UR10: frames-only registration leaves about 1 mm RMS."""
-    from calibkit.cleaning import register_frames
+    from calibkit.core.cleaning import register_frames
 
     model = calibkit.load_model("ur10")
     _, ms = read_ipa(public_datasets / "ipa-ur10" / "measurements_random_poses_C.csv")
@@ -164,7 +164,7 @@ def test_ipa_C_frames_only_registration_on_nominal_ur10(public_datasets):
 
 def test_tiago_frames_only_registration_matches_figaroh(public_datasets):
     """TIAGo 11-30, point 1, base + tool frames only: FIGAROH's published 3.37 mm train RMS."""
-    from calibkit.cleaning import register_frames
+    from calibkit.core.cleaning import register_frames
 
     d = public_datasets / "figaroh-tiago"
     model = calibkit.load_model(d / "tiago_48_schunk_nomesh.urdf", joints=TIAGO,
@@ -177,7 +177,7 @@ def test_tiago_frames_only_registration_matches_figaroh(public_datasets):
 
 def test_ur10_handeye_pose_behaves_as_tool_frame_in_fixed_frame(public_datasets):
     """UR10e hand-eye poses as given fit a frames-only registration (a few mm); inverted not."""
-    from calibkit.cleaning import register_frames
+    from calibkit.core.cleaning import register_frames
 
     _, ms = read_figaroh(public_datasets / "figaroh-ur10" / "calibration.csv")
     model = calibkit.load_model("ur10e")
@@ -192,7 +192,7 @@ def test_ur10_handeye_pose_behaves_as_tool_frame_in_fixed_frame(public_datasets)
 # ---------------------------------------------------------------------------- fixtures, no datasets
 def test_ipa_fixture_reads_and_registers_exactly():
     """Synthetic IPA file (decimal comma, CRLF): SI conversion and a zero-residual registration."""
-    from calibkit.cleaning import register_frames
+    from calibkit.core.cleaning import register_frames
 
     raw, ms = read_ipa(DATA / "ipa_small.csv")
     assert ms.n_poses == 8 and ms.meta["decimal"] == ","
@@ -298,7 +298,7 @@ def test_reads_the_virtual_cell_export(tmp_path):
     assert ms.joint_names == cell.joint_names and ms.n_poses == 6
     np.testing.assert_allclose(ms.points[:, 0, 0], df["tracker_x"], rtol=1e-9)
     assert ms.meta["pose_flags"] == {2: "tracker drop-out (occluded:elbow_joint)"}
-    from calibkit.cleaning import clean
+    from calibkit.core.cleaning import clean
 
     _, report = clean(ms)
     assert report.to_dict("records") == [{"pose_id": 2, "check": "drop-out",
@@ -445,7 +445,7 @@ def test_decimal_comma_in_a_point_file_hints(tmp_path):
 
 def test_nan_and_inf_rows_are_kept_and_reported(tmp_path):
     """NaN/inf/empty cells: rows kept as read, listed in meta, excluded later by clean()."""
-    from calibkit.cleaning import clean
+    from calibkit.core.cleaning import clean
 
     p = _write(tmp_path, "n.csv", "x1,y1,z1,j1,j2\n0.8,0.3,1.0,0.1,0.2\n0.7,,1.0,0.1,0.2\n"
                                   "0.6,0.3,1.0,inf,0.2\n,,,0.1,0.3\n0.5,0.3,1.0,0.1,0.4\n")
@@ -500,7 +500,7 @@ def test_duplicated_column_names(tmp_path):
 
 def test_duplicated_rows_are_kept_by_the_reader_and_cleaned(tmp_path):
     """Identical rows are kept as read; clean() excludes the repeat as 'duplicate of pose 0'."""
-    from calibkit.cleaning import clean
+    from calibkit.core.cleaning import clean
 
     p = _write(tmp_path, "d.csv", "x1,y1,z1,j1\n0.8,0.3,1.0,0.1\n0.7,0.3,1.0,0.2\n"
                                   "0.8,0.3,1.0,0.1\n")

@@ -6,8 +6,8 @@ import pytest
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from calibkit import iso9283 as iso
-from calibkit.errors import CalibkitError, DataError
+from calibkit.core import iso9283 as iso
+from calibkit.core.errors import CalibkitError, DataError
 
 E_L = np.sqrt(8 / np.pi)  # E[l] / σ of an isotropic 3-D Gaussian (Maxwell)
 S_L = np.sqrt(3 - 8 / np.pi)  # std(l) / σ
@@ -30,7 +30,7 @@ def test_cube_points_sit_at_ten_percent_of_the_diagonal_on_the_measuring_plane()
 
 def test_cube_points_agree_with_the_collect_steps_iso_points():
     """The Collect step's iso_cube_points uses the same corners and the same 10 % rule."""
-    from calibkit.poses import iso_cube_points
+    from calibkit.steps.collect.poses import iso_cube_points
 
     cube = iso.TestCube([0.5, 0.2, 0.7], 0.3, np.eye(3))
     assert np.allclose(cube.points, iso_cube_points(cube.centre, cube.side), atol=1e-12)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit import se3
-from calibkit.kinematics import BUILTIN_ROBOTS, load_model
-from calibkit.urdf import PinocchioChain
+from calibkit.core import se3
+from calibkit.core.kinematics import BUILTIN_ROBOTS, load_model
+from calibkit.core.urdf import PinocchioChain
 
 DATA = Path(__file__).parent / "data"
 TIAGO_JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
@@ -164,8 +164,8 @@ def test_plain_mdh_d_runs_away_on_near_parallel_axes_hayati_stays_bounded():
     kw = dict(base_frame="base_link_inertia", tool_frame="wrist_3_link")
     ref = PinocchioChain(urdf, **kw)
     q = random_q(load_model("ur10e"), 200)
-    plain = calibkit.kinematics.load_model_from_text(urdf, hayati={"elbow_joint": False}, **kw)
-    hay = calibkit.kinematics.load_model_from_text(urdf, **kw)
+    plain = calibkit.core.kinematics.load_model_from_text(urdf, hayati={"elbow_joint": False}, **kw)
+    hay = calibkit.core.kinematics.load_model_from_text(urdf, **kw)
     # both reproduce the true FK ...
     assert np.abs(plain.fk(q) - ref.fk(q)).max() < 1e-6
     assert np.abs(hay.fk(q) - ref.fk(q)).max() < 1e-9

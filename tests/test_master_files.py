@@ -12,9 +12,9 @@ import pytest
 
 import calibkit
 from calibkit import inputs
-from calibkit import mastering as M
+from calibkit.steps import master as M
 from calibkit.cell import Cell
-from calibkit.errors import CalibkitError, CellError, DataError
+from calibkit.core.errors import CalibkitError, CellError, DataError
 from calibkit.io import mastering as mio
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -155,7 +155,7 @@ def test_real_cell_without_files_names_the_import_command(tmp_path):
 def test_sample_on_a_real_cell_through_notebook_01(tmp_path):
     """The sample imported into a non-virtual cell; notebook 01 headless finds the true
     encoder-zero errors of seed 7 at the marks and accepts the mastering."""
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
     from calibkit.sim import VirtualCell
 
     cell = Cell.create(tmp_path / "real", robot="ur10e")
@@ -180,7 +180,7 @@ def test_after_service_files_on_a_real_cell(tmp_path):
     from calibkit.workflow.virtual import master as V
 
     twin = Cell.create(tmp_path / "twin", robot="ur10e", virtual_seed=7)
-    from calibkit.mastering.session import plan_path
+    from calibkit.steps.master.session import plan_path
 
     shutil.copyfile(SAMPLE / "sweep_plan.csv", plan_path(twin))
     V.produce(twin, n_points=20)  # the same first mastering as the sample

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 import calibkit
-from calibkit import mastering as M
-from calibkit.errors import CalibkitError, DataError
+from calibkit.steps import master as M
+from calibkit.core.errors import CalibkitError, DataError
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.workflow.virtual import master as V
 
@@ -348,7 +348,7 @@ def test_master_result_roundtrip_and_report_section(rigid, tmp_path):
     """The stored sweeps rebuild the baseline; the report section shows the stored numbers."""
     from calibkit.cell import Cell
     from calibkit.report import escape, fmt
-    from calibkit.report.mastering import master_section
+    from calibkit.steps.master.report import master_section
 
     vc, plan, sweeps, cpa, _ = rigid
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=11)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from calibkit.demo import NOTEBOOK_PATTERN, execute_notebook
-from calibkit.notebook import notebook_problems
+from calibkit.workflow.demo import NOTEBOOK_PATTERN, execute_notebook
+from calibkit.workflow.notebook import notebook_problems
 
 NOTEBOOKS_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(p for p in NOTEBOOKS_DIR.glob("*.ipynb") if NOTEBOOK_PATTERN.match(p.name))
@@ -104,7 +104,7 @@ def test_execute_notebook_passes_env_and_cwd(tmp_path):
 def test_failing_notebook_names_the_notebook_and_cell(tmp_path):
     """A failing cell gives a CalibkitError with the notebook, the cell and the error;
     the partly executed copy is still written."""
-    from calibkit.errors import CalibkitError
+    from calibkit.core.errors import CalibkitError
 
     nb_path = _tiny_notebook(tmp_path / "03_broken.ipynb", "x = 1",
                              "# compute the thing\nraise ValueError('pose 17 is out of reach')",
@@ -121,7 +121,7 @@ def test_failing_notebook_names_the_notebook_and_cell(tmp_path):
 
 def test_run_demo_on_the_first_notebook(tmp_path, capsys):
     """run_demo makes the virtual cell, writes the executed copy and the PDF, prints paths."""
-    from calibkit.demo import run_demo
+    from calibkit.workflow.demo import run_demo
 
     result = run_demo(tmp_path / "demo", smoke=True, notebooks=[NOTEBOOKS[0]])
     assert (result["cell"] / "cell.yaml").is_file()
@@ -132,14 +132,14 @@ def test_run_demo_on_the_first_notebook(tmp_path, capsys):
     assert str(result["report"]) in printed and str(tmp_path / "demo" / "executed") in printed
 
 
-# ---- calibkit.notebook helpers ------------------------------------------------------------
+# ---- calibkit.workflow.notebook helpers ------------------------------------------------------------
 
 
 @pytest.mark.parametrize("value, expected", [("1", True), ("0", False), ("", False),
                                              ("true", False), (None, False)])
 def test_smoke_mode_reads_calibkit_smoke(monkeypatch, value, expected):
     """Only CALIBKIT_SMOKE=1 turns smoke mode on."""
-    from calibkit.notebook import smoke_mode
+    from calibkit.workflow.notebook import smoke_mode
 
     if value is None:
         monkeypatch.delenv("CALIBKIT_SMOKE", raising=False)
@@ -150,7 +150,7 @@ def test_smoke_mode_reads_calibkit_smoke(monkeypatch, value, expected):
 
 def test_cell_path_prefers_the_environment(monkeypatch):
     """CALIBKIT_CELL overrides the notebook's default cell folder."""
-    from calibkit.notebook import cell_path
+    from calibkit.workflow.notebook import cell_path
 
     monkeypatch.delenv("CALIBKIT_CELL", raising=False)
     assert cell_path("../demo_out/cell") == "../demo_out/cell"
@@ -160,8 +160,8 @@ def test_cell_path_prefers_the_environment(monkeypatch):
 
 def test_open_cell_is_idempotent_and_explains_a_missing_cell(virtual_cell, tmp_path):
     """open_cell(path) opens, open_cell(cell) returns it, a missing folder says how to make one."""
-    from calibkit.errors import CalibkitError
-    from calibkit.notebook import open_cell
+    from calibkit.core.errors import CalibkitError
+    from calibkit.workflow.notebook import open_cell
 
     cell = open_cell(str(virtual_cell.path))
     assert open_cell(cell) is cell
@@ -173,7 +173,7 @@ def test_parameter_table_shows_mm_and_degrees(virtual_cell):
     """SI values with mm / deg beside them, one row per active parameter, and a change column."""
     import numpy as np
 
-    from calibkit.notebook import parameter_table
+    from calibkit.workflow.notebook import parameter_table
 
     model = virtual_cell.model()
     table = parameter_table(model)
@@ -191,7 +191,7 @@ def test_parameter_table_shows_mm_and_degrees(virtual_cell):
 def test_status_table_has_one_row_per_step(virtual_cell):
     """status_table lists every step in order with its state and notebook."""
     from calibkit.cell import STEPS
-    from calibkit.notebook import status_table
+    from calibkit.workflow.notebook import status_table
 
     table = status_table(virtual_cell)
     assert list(table.index) == STEPS
@@ -203,7 +203,7 @@ def test_strip_outputs_makes_a_notebook_clean(tmp_path):
     """strip_outputs removes outputs and counts; notebook_problems then finds nothing."""
     import nbformat
 
-    from calibkit.notebook import notebook_problems, strip_outputs
+    from calibkit.workflow.notebook import notebook_problems, strip_outputs
 
     src = _tiny_notebook(tmp_path / "01_x.ipynb", "x = 1", "x")
     executed = tmp_path / "executed.ipynb"
@@ -217,7 +217,7 @@ def test_strip_outputs_makes_a_notebook_clean(tmp_path):
 
 def test_progress_bar_is_silent_in_ci_and_smoke_mode(monkeypatch):
     """Long work shows a tqdm bar, except in CI, in smoke mode, or when disabled."""
-    from calibkit.progress import progress_bar
+    from calibkit.core.progress import progress_bar
 
     monkeypatch.delenv("CI", raising=False)
     monkeypatch.delenv("CALIBKIT_SMOKE", raising=False)

@@ -1,13 +1,13 @@
-"""Tests of calibkit.oracle (Kana et al. 2022 re-calibration against a controller "oracle")."""
+"""Tests of calibkit.core.oracle (Kana et al. 2022 re-calibration against a controller "oracle")."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calibkit.errors import CalibkitError, DataError, ModelError
-from calibkit.kinematics import load_model
-from calibkit.oracle import identify_from_oracle, link_offset_parameters, virtual_oracle
+from calibkit.core.errors import CalibkitError, DataError, ModelError
+from calibkit.core.kinematics import load_model
+from calibkit.core.oracle import identify_from_oracle, link_offset_parameters, virtual_oracle
 from calibkit.sim import SimConfig, TrueRobot
 
 

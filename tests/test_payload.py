@@ -1,4 +1,4 @@
-"""Tests of payload identification (calibkit.payload, calibkit.excitation) and of the virtual
+"""Tests of payload identification (calibkit.steps.payload, calibkit.steps.payload.excitation) and of the virtual
 cell's joint-torque and F/T sensors (calibkit.sim.dynamics)."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import pandas as pd
 import pinocchio as pin
 import pytest
 
-from calibkit import se3
-from calibkit.errors import CalibkitError, DataError, ModelError
-from calibkit.excitation import (ExcitationLimits, FourierTrajectory, design_excitation,
+from calibkit.core import se3
+from calibkit.core.errors import CalibkitError, DataError, ModelError
+from calibkit.steps.payload.excitation import (ExcitationLimits, FourierTrajectory, design_excitation,
                                  excitation_condition)
-from calibkit.kinematics import load_model
-from calibkit.payload import (PARAMETER_NAMES, InertialParameters, PayloadWarning,
+from calibkit.core.kinematics import load_model
+from calibkit.steps.payload import (PARAMETER_NAMES, InertialParameters, PayloadWarning,
                               RobotDynamics, abb_loaddata, deflection_effect,
                               filter_and_differentiate, ft_pose_plan, identify_payload,
                               identify_payload_ft, joint_log_to_csv,
@@ -266,7 +266,7 @@ def test_torque_log_has_no_velocities_and_quantised_positions(ur10e, traj):
 def test_difference_method_recovers_the_payload(ur10e, traj, tool):
     """Default noise, calibrated kinematics: mass ≤ 1 %, CoM ≤ 2 mm, principal inertias ≤ 30 %,
     physically consistent; the nominal-dynamics method is biased by the true link errors."""
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
 
     tool_d, true = tool
     cell, sensor, loaded, unloaded = _runs(ur10e, traj, tool_d)
@@ -528,7 +528,7 @@ def test_deflection_of_a_wrong_declaration(ur10e):
 def test_step_result_and_report_section(virtual_cell_factory, ur10e, traj, tool):
     """step_record → write_result → the report section shows the stored numbers."""
     from calibkit.report import escape, fmt
-    from calibkit.report.payload import payload_section, save_figures
+    from calibkit.steps.payload.report import payload_section, save_figures
 
     cell = virtual_cell_factory("payload_cell", seed=3)
     tool_d, _ = tool
@@ -550,7 +550,7 @@ def test_step_result_and_report_section(virtual_cell_factory, ur10e, traj, tool)
 def test_step_uses_the_calibrated_model_of_step_04(virtual_cell_factory):
     """Without 04: nominal + typical compliance; with 04's MDH export: that model and its
     compliance."""
-    from calibkit.payload import model_for_step
+    from calibkit.steps.payload import model_for_step
 
     cell = virtual_cell_factory("payload_04", seed=4)
     out = model_for_step(cell)

@@ -12,11 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calibkit.errors import CalibkitError, CellError, DataError
+from calibkit.core.errors import CalibkitError, CellError, DataError
 from calibkit.io import joint_log as generic
 from calibkit.io import rtde
 from calibkit.io.trajectory import read_trajectory_csv, trajectory_csv
-from calibkit.payload import read_ft, read_log, static_wrenches
+from calibkit.steps.payload import read_ft, read_log, static_wrenches
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "sample_data" / "06_payload"
@@ -128,8 +128,8 @@ def test_generic_joint_log_errors(tmp_path):
 def test_generic_ft_log_with_flange_orientations_matches_joints(tmp_path):
     from scipy.spatial.transform import Rotation
 
-    from calibkit.kinematics import load_model
-    from calibkit.payload import ft_pose_plan, identify_payload_ft
+    from calibkit.core.kinematics import load_model
+    from calibkit.steps.payload import ft_pose_plan, identify_payload_ft
 
     model = load_model("ur10e")
     q = ft_pose_plan(model, 6)
@@ -153,7 +153,7 @@ def test_generic_ft_log_with_flange_orientations_matches_joints(tmp_path):
 
 def test_drive_table_and_cell_yaml(tmp_path):
     from calibkit.cell import Cell
-    from calibkit.payload import torque_constants
+    from calibkit.steps.payload import torque_constants
 
     p = tmp_path / "drives.csv"
     p.write_text("joint,motor_torque_constant_Nm_per_A,gear_ratio\n" + "".join(
@@ -176,7 +176,7 @@ def test_drive_table_and_cell_yaml(tmp_path):
 def test_currents_without_constants_name_both_ways(tmp_path):
     from calibkit.cell import Cell
     from calibkit.inputs import import_file
-    from calibkit.payload import model_for_step, run
+    from calibkit.steps.payload import model_for_step, run
     from calibkit.workflow.acquire import acquire
 
     cell = Cell.create(tmp_path / "cell", robot="ur10e")
@@ -188,8 +188,8 @@ def test_currents_without_constants_name_both_ways(tmp_path):
 
 # ---------------------------------------------------------------------- programme
 def test_excitation_csv_round_trip():
-    from calibkit.excitation import design_excitation
-    from calibkit.kinematics import load_model
+    from calibkit.steps.payload.excitation import design_excitation
+    from calibkit.core.kinematics import load_model
 
     model = load_model("ur10e")
     tr = design_excitation(model, "short", harmonics=3, periods=1, max_iter=2, n_eval=30).trajectory
@@ -211,8 +211,8 @@ def test_step_package_never_imports_the_simulator_or_excitation():
 
     for f in (ROOT / "calibkit" / "payload").glob("*.py"):
         assert not re.search(r"^\s*(from|import) calibkit\.sim", f.read_text(), re.M), f
-    code = ("import sys, calibkit.payload; bad = [m for m in sys.modules if m.startswith("
-            "('calibkit.sim', 'calibkit.excitation', 'calibkit.identify_step'))]; print(bad)")
+    code = ("import sys, calibkit.steps.payload; bad = [m for m in sys.modules if m.startswith("
+            "('calibkit.sim', 'calibkit.steps.payload.excitation', 'calibkit.steps.identify.step'))]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]"
@@ -223,7 +223,7 @@ def test_real_cell_imports_the_sample_and_runs_notebook_06(tmp_path):
     """A non-virtual ur10e cell imports sample_data/06_payload and runs notebook 06 headless;
     the result matches the payload that made the sample (seed 7)."""
     from calibkit.cell import Cell
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
     from calibkit.inputs import import_file
     from calibkit.workflow.virtual.payload import truth
 

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 import calibkit
-from calibkit import poses, urscript
-from calibkit.errors import CalibkitError
-from calibkit.identify import identify
-from calibkit.measurements import MeasurementSet
+from calibkit.steps.collect import poses
+from calibkit.io import urscript
+from calibkit.core.errors import CalibkitError
+from calibkit.core.identification import identify
+from calibkit.core.measurements import MeasurementSet
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.tracker import segment_distances
 

@@ -12,9 +12,10 @@ import json
 import nbformat
 import pytest
 
-from calibkit import cli, inputs
+from calibkit import inputs
+from calibkit.workflow import cli
 from calibkit.cell import Cell
-from calibkit.demo import execute_notebook
+from calibkit.workflow.demo import execute_notebook
 from conftest import NOTEBOOKS_DIR
 
 JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
@@ -109,7 +110,7 @@ def test_ipa_ur10_one_file_is_enough(public_datasets, tmp_path):
 def test_sample_session_on_a_real_cell(tmp_path):
     """sample_data/03_collect imported into a non-virtual ur10e cell: 03 and 04 reach the
     virtual robot's truth (seed 7: ~0.02 mm after calibration, > 1 mm nominal)."""
-    from calibkit.sample import SAMPLE_FILES, SESSION
+    from calibkit.workflow.sample import SAMPLE_FILES, SESSION
 
     sample = NOTEBOOKS_DIR.parent / "sample_data" / "03_collect"
     cell = Cell.create(tmp_path / "c", robot="ur10e", settings={
@@ -128,8 +129,8 @@ def test_sample_session_on_a_real_cell(tmp_path):
 def test_real_cell_blanks_are_named(tmp_path):
     """`calibkit new CELL --robot ur10` alone is a valid real cell; a blank the step needs is
     named with its cell.yaml key and its calibkit new option."""
-    from calibkit import collect
-    from calibkit.errors import CellError
+    from calibkit.steps.collect import step as collect
+    from calibkit.core.errors import CellError
 
     assert cli.main(["new", str(tmp_path / "u"), "--robot", "ur10"]) == 0
     cell = Cell.open(tmp_path / "u")

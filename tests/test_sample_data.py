@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 
 from calibkit import load_model
-from calibkit.cleaning import clean
-from calibkit.identify import identify
+from calibkit.core.cleaning import clean
+from calibkit.core.identification import identify
 from calibkit.io import read_measurements
-from calibkit.sample import SAMPLE_FILES, SESSION, main, write_sample_data
+from calibkit.workflow.sample import SAMPLE_FILES, SESSION, main, write_sample_data
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "03_collect"
 
@@ -38,7 +38,7 @@ def test_readme_lists_the_hashes_and_commands():
     text = (SAMPLE / "README.md").read_text(encoding="utf-8")
     for name in SAMPLE_FILES.values():
         assert sha(SAMPLE / name) in text
-    assert "python -m calibkit.sample --out sample_data" in text
+    assert "python -m calibkit.workflow.sample --out sample_data" in text
     assert "calibkit new my_cell --robot ur10e" in text and "files = {" in text
 
 

@@ -12,11 +12,17 @@ import pytest
 import yaml
 
 import calibkit
-from calibkit import handeye, mastering, payload, scenarios, se3, tcp, thermal
+from calibkit.steps import handeye
+from calibkit.steps import master as mastering
+from calibkit.steps import payload
+from calibkit.workflow import scenarios
+from calibkit.core import se3
+from calibkit.steps import tcp_frames as tcp
+from calibkit.steps import warmup as thermal
 from calibkit.cell import Cell
-from calibkit.errors import CellError, DataError
-from calibkit.identify import identify
-from calibkit.scenarios import SCENARIOS, apply_scenario
+from calibkit.core.errors import CellError, DataError
+from calibkit.core.identification import identify
+from calibkit.workflow.scenarios import SCENARIOS, apply_scenario
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.dynamics import FTSensor, demo_tool, measure_static_wrenches
 from calibkit.sim.tool import declared_tool
@@ -264,9 +270,9 @@ def test_handeye_no_rotation_stops_notebook_07_with_the_reason(tmp_path):
     from pathlib import Path
 
     from calibkit.cell import Cell
-    from calibkit.demo import execute_notebook
-    from calibkit.errors import CalibkitError
-    from calibkit.scenarios import apply_scenario
+    from calibkit.workflow.demo import execute_notebook
+    from calibkit.core.errors import CalibkitError
+    from calibkit.workflow.scenarios import apply_scenario
 
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=7)
     apply_scenario(cell, "handeye_no_rotation")

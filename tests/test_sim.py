@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 from scipy.optimize import least_squares
 
-from calibkit import se3
-from calibkit.errors import DataError
-from calibkit.kinematics import load_model
+from calibkit.core import se3
+from calibkit.core.errors import DataError
+from calibkit.core.kinematics import load_model
 from calibkit.sim import LaserTracker, SimConfig, TrueRobot, VirtualCell
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -220,7 +220,7 @@ def test_pose_outside_limits_is_refused(ur10e):
 
 
 def _frames_only_rms(config):
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
 
     model = load_model("ur10e")
     cell = VirtualCell(model, seed=7, config=config)

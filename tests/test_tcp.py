@@ -1,4 +1,4 @@
-"""Tests of calibkit.tcp: N-point TCP, orientation, checks and uncertainty, against known truth."""
+"""Tests of calibkit.steps.tcp_frames: N-point TCP, orientation, checks and uncertainty, against known truth."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import calibkit
-from calibkit import se3
-from calibkit import tcp as T
-from calibkit.errors import DataError
+from calibkit.core import se3
+from calibkit.steps import tcp_frames as T
+from calibkit.core.errors import DataError
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.sim.touch import TouchOperator
 
@@ -316,9 +316,9 @@ def test_model_for_cell_uses_nominal_without_04_and_calibrated_params_with_it(tm
 
 
 def test_controller_model_gravity_matches_identify_and_applies_compliance():
-    """The cached gravity torques equal calibkit.identify.gravity_torques (payload included), and
+    """The cached gravity torques equal calibkit.core.identification.gravity_torques (payload included), and
     flange2base applies the joint deflection c·τ(q)."""
-    from calibkit.identify import gravity_torques
+    from calibkit.core.identification import gravity_torques
 
     m = calibkit.load_model("ur10e")
     c = np.full(6, 2e-6)
@@ -346,7 +346,7 @@ def test_read_joint_readings_checks_columns_and_units(tmp_path):
 def test_result_record_writes_a_result_and_the_report_section_shows_its_numbers(tmp_path):
     from calibkit.cell import Cell
     from calibkit.report import fmt
-    from calibkit.report.tcp_frames import tcp_frames_section
+    from calibkit.steps.tcp_frames.report import tcp_frames_section
 
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=1)
     R = T.touch_orientations(6)

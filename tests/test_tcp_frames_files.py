@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io.joint_readings import read_joint_readings
 from calibkit.io.points import read_points
 
@@ -64,7 +64,7 @@ def test_joint_readings_bad_files_say_what_and_where(tmp_path, text, words):
 
 
 def test_too_few_touches_are_refused(tmp_path):
-    from calibkit.tcp.inputs import read_touches
+    from calibkit.steps.tcp_frames.inputs import read_touches
 
     p = _w(tmp_path, "t.csv", "q1,q2,q3,q4,q5,q6\n" + "0.1,0.2,0.3,0.4,0.5,0.6\n" * 3)
     with pytest.raises(DataError, match="at least 4"):
@@ -122,7 +122,7 @@ def test_sample_regenerates_bit_identically(tmp_path):
 # ----------------------------------------------------------------------------------- real cell
 def test_real_cell_imports_the_sample_and_runs_the_notebook(tmp_path):
     from calibkit.cell import Cell
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
     from calibkit.inputs import import_file
     from calibkit.sim.tool import declared_tool
     from calibkit.workflow.virtual.tcp_frames import effective_truth

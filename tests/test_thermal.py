@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 import calibkit
-from calibkit import thermal as TH
-from calibkit.errors import CalibkitError, DataError
+from calibkit.steps import warmup as TH
+from calibkit.core.errors import CalibkitError, DataError
 from calibkit.sim import SimConfig, VirtualCell
 from calibkit.workflow.virtual.warmup import drift_series
 
@@ -204,7 +204,7 @@ def test_warmup_result_and_report_section(warm_series, tmp_path):
     """The stored numbers are the analysis's and the report section shows them."""
     from calibkit.cell import Cell
     from calibkit.report import escape, fmt
-    from calibkit.report.thermal import warmup_section
+    from calibkit.steps.warmup.report import warmup_section
 
     _, _, df = warm_series
     a = TH.analyse_drift(df)

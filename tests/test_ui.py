@@ -1,4 +1,4 @@
-"""calibkit.ui without a browser: construct the widgets, tick, click, reload from disk."""
+"""calibkit.workflow.ui without a browser: construct the widgets, tick, click, reload from disk."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from calibkit import ui
-from calibkit.errors import CalibkitError
+from calibkit.workflow import ui
+from calibkit.core.errors import CalibkitError
 
 
 @pytest.fixture
@@ -215,9 +215,9 @@ def test_handeye_rotation_diversity_item_follows_the_diagnostics(tmp_path):
     """The hand-eye checklist's automatic item is ticked for diverse poses, not for one axis."""
     import numpy as np
 
-    from calibkit import handeye
+    from calibkit.steps import handeye
     from calibkit.cell import Cell
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
 
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=1)
     m = load_model("ur10e")

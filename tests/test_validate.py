@@ -12,7 +12,8 @@ import pytest
 import yaml
 
 import calibkit
-from calibkit import iso9283, validate as V
+from calibkit.core import iso9283
+from calibkit.steps import validate as V
 from calibkit.workflow.virtual import validate as W
 from calibkit.sim import VirtualCell
 
@@ -204,7 +205,7 @@ def test_validation_gap_flags_a_calibration_far_above_its_residual():
 def test_an_over_fitted_calibration_is_flagged(setup):
     """31 unknowns fitted on 14 poses: a tiny residual, a validation error on the ISO cube far
     above it, and the gap check says so."""
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
 
     m, vc = setup["model"], setup["vc"]
     vc.set_payload(12.5, (0.0, 0.0, 0.05))
@@ -217,8 +218,8 @@ def test_an_over_fitted_calibration_is_flagged(setup):
 
 
 def test_programmes_are_written_in_both_formats(setup, tmp_path):
-    """CSV programme, the Collect step's plan CSV (read back by calibkit.poses) and URScript."""
-    from calibkit.poses import read_plan_csv
+    """CSV programme, the Collect step's plan CSV (read back by calibkit.steps.collect.poses) and URScript."""
+    from calibkit.steps.collect.poses import read_plan_csv
 
     plan, m = setup["plan"], setup["model"]
     files = V.write_test_programs(tmp_path, plan, m.joint_names, setup["ref"][1].q, 3)
@@ -316,11 +317,12 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
     """A cell whose 04 calibration is wrong (elbow link 2 mm too long, exported as if fitted):
     notebook 08 still writes its result, verdict fail with the numbers, and the report section
     says FAIL. Without 04, notebook 08 stops and names it."""
-    from calibkit import collect, identify_step
+    from calibkit.steps.collect import step as collect
+    from calibkit.steps.identify import step as identify_step
     from calibkit.cell import Cell
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
     from calibkit.report import section_for
-    from calibkit.report.builder import load_section_modules
+    from calibkit.workflow.report_builder import load_section_modules
 
     nb = Path(__file__).resolve().parents[1] / "notebooks" / "08_validate.ipynb"
     cell = Cell.create(tmp_path / "c", robot="ur10e", virtual_seed=7)

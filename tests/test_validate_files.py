@@ -13,8 +13,8 @@ import yaml
 
 from calibkit import inputs
 from calibkit.cell import Cell
-from calibkit.demo import execute_notebook
-from calibkit.errors import DataError
+from calibkit.workflow.demo import execute_notebook
+from calibkit.core.errors import DataError
 from calibkit.io.iso_log import iso_log_text, read_iso_log, sniff_iso_log
 from conftest import NOTEBOOKS_DIR
 
@@ -150,7 +150,7 @@ def test_ipa_iso_cubes_through_notebook_08_on_a_real_ur10_cell(public_datasets, 
     assert 0.3 < min(ap) and max(ap) < 3.0
     assert r.summary["n_cubes"] == 68 and r.summary["ap_after_mm"] > 0
     from calibkit.report import section_for
-    from calibkit.report.builder import load_section_modules
+    from calibkit.workflow.report_builder import load_section_modules
 
     load_section_modules()
     assert "IPA UR10 ISO cubes" in section_for("08_validate")(cell, r)

@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from calibkit import se3
-from calibkit.errors import DataError
+from calibkit.core import se3
+from calibkit.core.errors import DataError
 from calibkit.sim.camera import RenderConfig, VirtualCamera, _look_at, default_intrinsics
 from calibkit.sim.sensors import Camera
-from calibkit.vision import (BoardDetection, CameraIntrinsics, CharucoBoardSpec, board_poses,
+from calibkit.core.vision import (BoardDetection, CameraIntrinsics, CharucoBoardSpec, board_poses,
                              calibrate_intrinsics, detect_board, detect_boards, detection_table,
                              image_coverage, project_points)
 

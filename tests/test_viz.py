@@ -14,7 +14,7 @@ import pytest
 import umsgpack
 
 from calibkit import viz
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 
 
 def _rz(t):
@@ -317,7 +317,7 @@ def test_add_lines_records_segments_and_rejects_mismatch():
     import pytest
 
     from calibkit import viz
-    from calibkit.errors import CalibkitError
+    from calibkit.core.errors import CalibkitError
 
     scene = viz.Scene("lines")
     a = np.zeros((3, 3))

@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 import calibkit
-from calibkit import thermal as TH
-from calibkit.errors import DataError
+from calibkit.steps import warmup as TH
+from calibkit.core.errors import DataError
 from calibkit.io.drift import read_drift_table, write_drift_table
 from calibkit.io.ipa import read_ipa
 from calibkit.io.streams import clock_offset_long, read_rtde_log, read_tracker_stream
@@ -264,7 +264,7 @@ def test_real_cell_imports_the_sample_and_runs_the_notebook(tmp_path):
     02 runs headless on it, and the stored τ / verdict are the seed's truth."""
     from calibkit import inputs
     from calibkit.cell import Cell
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
     from calibkit.workflow.virtual.warmup import sample_truth
 
     cell = Cell.create(tmp_path / "cell", robot="ur10e")
@@ -288,7 +288,7 @@ def test_real_cell_imports_the_sample_and_runs_the_notebook(tmp_path):
 
 def test_real_cell_without_files_says_how_to_import(tmp_path):
     from calibkit.cell import Cell
-    from calibkit.errors import CellError
+    from calibkit.core.errors import CellError
     from calibkit.workflow.acquire import acquire
 
     cell = Cell.create(tmp_path / "cell", robot="ur10e")

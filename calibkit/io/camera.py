@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["IMAGE_SUFFIXES", "sniff_image", "read_image", "sniff_intrinsics", "read_intrinsics",
            "write_intrinsics"]
@@ -127,7 +127,7 @@ def read_intrinsics(path):
 
     Returns
     -------
-    calibkit.vision.CameraIntrinsics
+    calibkit.core.vision.CameraIntrinsics
 
     Raises
     ------
@@ -137,7 +137,7 @@ def read_intrinsics(path):
     """
     import yaml
 
-    from calibkit.vision import CameraIntrinsics
+    from calibkit.core.vision import CameraIntrinsics
 
     path = Path(path)
     where = str(path)

@@ -26,7 +26,7 @@ import re
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io.generic import load_table, peek
 from calibkit.io.timestamps import parse_times
 
@@ -104,7 +104,7 @@ def _to_celsius(v: np.ndarray, unit: str, col: str, where: str, table) -> np.nda
 
 
 def read_drift_table(path, encoding: str = "utf-8") -> pd.DataFrame:
-    """Read a drift table into the columns :func:`calibkit.thermal.check_drift_table` checks.
+    """Read a drift table into the columns :func:`calibkit.steps.warmup.check_drift_table` checks.
 
     Parameters
     ----------

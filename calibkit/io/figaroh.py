@@ -24,10 +24,10 @@ import re
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.generic import load_table, new_meta, report_non_finite, rotation_from_euler
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 KNOWN_EXTRAS = {"t_start_robot": "robot plateau start time (s), not used",
                 "t_end_robot": "robot plateau end time (s), not used",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.shared import (new_meta, report_non_finite, rotation_from_euler,
                                 rotation_from_quaternion)
@@ -31,7 +31,7 @@ from calibkit.io.table import _fail as _fail
 from calibkit.io.table import _Head as _Head
 from calibkit.io.table import peek as peek
 from calibkit.io.table import sniff_separator as sniff_separator
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 _MAPPING_KEYS = {"joints", "points", "units", "sep", "decimal", "joint_types", "rotation",
                  "quaternion", "point_std", "rotation_std", "temperature", "pose_id", "encoding",

@@ -25,7 +25,7 @@
               flange camera, direction not documented).
 
 Directions left unstated are found from the data by the hand-eye step
-(:func:`calibkit.handeye.check_conventions`) and stated in its result.
+(:func:`calibkit.steps.handeye.check_conventions`) and stated in its result.
 
 Shapes and units: (N, 4, 4) transforms, m; joint readings (N, n) rad / m.
 """
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.generic import load_table, peek
 

@@ -38,12 +38,12 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.generic import (load_table, new_meta, report_non_finite, rotation_from_euler,
                                  rotation_from_quaternion)
 from calibkit.io.timestamps import Times, parse_times
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 UR_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
              "wrist_2_joint", "wrist_3_joint"]

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io.generic import load_table
 from calibkit.io.units import ANGLE_UNITS, check_angles
 

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 
 __all__ = ["JointReadings", "read_joint_readings", "header_columns", "TEXT_COLUMNS"]

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.generic import load_table, peek
 
@@ -342,7 +342,7 @@ def write_sweeps(df: pd.DataFrame, joint_names, comment: str | None = None) -> s
 # ------------------------------------------------------------------------------ plan
 def write_sweep_plan(plan: pd.DataFrame, joint_names, path) -> Path:
     """Write a sweep plan (``sweep``, ``index``, joints in rad) as the plan CSV (deg)."""
-    from calibkit.atomic import atomic_write_bytes
+    from calibkit.core.atomic import atomic_write_bytes
 
     out = pd.DataFrame({"sweep": plan["sweep"].to_numpy(), "point": plan["index"].to_numpy(int)})
     for j in joint_names:
@@ -357,7 +357,7 @@ def read_sweep_plan(path) -> pd.DataFrame:
     table = load_table(path, what="sweep plan")
     if not any(PLAN_MAGIC in c for c in table.comments):
         raise DataError("Not a calibkit sweep plan (no header line).", where=str(path),
-                        fix="write it with calibkit.mastering.write_plan.")
+                        fix="write it with calibkit.steps.master.write_plan.")
     table.require(["sweep", "point"], "a sweep plan")
     joints = [c for c in table.df.columns if c not in ("sweep", "point")]
     Q = table.columns(joints) * (math.pi / 180.0)

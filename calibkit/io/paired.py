@@ -3,7 +3,7 @@
 Controllers and measuring software usually write two files: the robot's joint log (UR RTDE
 recorder, a KUKA/ABB log, a ROS bag exported to CSV) and the instrument's export (laser
 tracker software, motion capture). :func:`read_joint_log` and :func:`read_instrument_points`
-read one each; :func:`pair` matches them into one :class:`~calibkit.measurements.
+read one each; :func:`pair` matches them into one :class:`~calibkit.core.measurements.
 MeasurementSet`. The rule (``docs/formats/03_collect.md#paired``):
 
 1. **Pose index.** When both files have a pose column (``pose``, ``pose_id``, ``index``,
@@ -31,10 +31,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io.generic import load_table, peek
 from calibkit.io.units import angle_factor, check_angles, check_lengths, length_factor
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 __all__ = ["read_joint_log", "read_instrument_points", "pair", "read_paired",
            "sniff_joint_log", "sniff_instrument", "STREAM_DT_S", "MAX_DT_S"]

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 
 __all__ = ["Points", "read_points", "write_points", "looks_like_points"]

@@ -27,13 +27,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.figaroh import read_figaroh
 from calibkit.io.generic import load_table, new_meta, peek, read_generic_csv, report_non_finite
 from calibkit.io.generic import _pose_ids, rotation_from_quaternion
 from calibkit.io.ipa import read_ipa
-from calibkit.measurements import MeasurementSet
+from calibkit.core.measurements import MeasurementSet
 
 MAGIC = "calibkit measurements v1"
 HEADER_LINE = f"# {MAGIC}; units: m, rad"

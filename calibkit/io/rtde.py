@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["read_rtde_csv", "sniff_rtde", "looks_rtde", "rtde_joint_log", "rtde_wrench_log", "RTDE_FIELDS"]
 

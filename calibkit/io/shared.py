@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.io import units as U
 from calibkit.io.table import Table
 

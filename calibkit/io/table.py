@@ -3,7 +3,7 @@
 :func:`load_table` is the one place where a measurement file meets pandas: it checks that the
 file exists, is text (not binary), decodes as declared, has a header and data rows, uses the
 separator the format expects (and says which one it looks like otherwise), and turns every
-pandas/numpy failure into a :class:`~calibkit.errors.DataError` naming the file, the row
+pandas/numpy failure into a :class:`~calibkit.core.errors.DataError` naming the file, the row
 (0-based data row, with the 1-based file line) and the column. Parsing uses pandas' C parser on
 the file itself, so a 10⁶-row file parses in about a second without an extra in-memory copy.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 _SAMPLE_BYTES = 256 * 1024
 _SEPARATORS = (";", ",", "\t", "|")

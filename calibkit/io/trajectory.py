@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["TRAJECTORY_MAGIC", "SampledTrajectory", "trajectory_csv", "read_trajectory_csv",
            "excitation_urscript"]
@@ -155,7 +155,7 @@ def _list(v) -> str:
 
 def excitation_urscript(trajectory, name: str = "calibkit_excitation", servo_dt: float = 0.008,
                         title: str = "") -> str:
-    """URScript that runs a :class:`~calibkit.excitation.FourierTrajectory` with ``servoj``.
+    """URScript that runs a :class:`~calibkit.steps.payload.excitation.FourierTrajectory` with ``servoj``.
 
     It moves to the start pose (``movej``, slowly), waits 1 s at rest, then evaluates
     ``q_j(t) = q0_j + Σ_l a_jl/(lω) sin(lωt) − b_jl/(lω) cos(lωt)`` every ``servo_dt`` seconds

@@ -3,7 +3,7 @@
 Everything inside calibkit is SI (m, rad). Readers convert declared units with
 :func:`length_factor` / :func:`angle_factor` and run :func:`check_lengths` /
 :func:`check_angles` on every column *in the declared unit, before conversion*, so that a file
-whose values contradict the declared unit stops with a :class:`~calibkit.errors.DataError`
+whose values contradict the declared unit stops with a :class:`~calibkit.core.errors.DataError`
 naming the column and the unit to declare, instead of fitting a robot that is 1000× too big.
 
 The thresholds are for a robot cell: target coordinates within tens of metres of the
@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "µm": 1e-6, "in": 0.0254}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0, "mrad": 1e-3}

@@ -17,7 +17,7 @@ A step without a registered section gets :func:`generic_section` (a table of its
 
 Numbers are formatted here (:func:`fmt`), user strings are escaped (:func:`escape`), and the
 template (``report.typ``) only lays things out. :func:`build_report` lives in
-:mod:`calibkit.report.builder`.
+:mod:`calibkit.workflow.report_builder`.
 
 Summary keys carry their unit as a suffix (``rms_mm``, ``max_zero_error_deg``, ``drift_um``,
 ``time_to_warm_min``, ``mass_kg``, ``temperature_C``...): see :data:`UNIT_SUFFIXES`.

@@ -2,7 +2,7 @@
 
 It implements :class:`calibkit.sim.sensors.Camera`: :meth:`VirtualCamera.capture` returns a
 uint8 image, as a camera SDK would, and calibkit detects the board in it with OpenCV exactly as
-in an image from a real camera (:func:`calibkit.vision.detect_board`). Nothing about the pose
+in an image from a real camera (:func:`calibkit.core.vision.detect_board`). Nothing about the pose
 leaves the camera except the pixels; the truth (``last_target2cam``) is for tests only.
 
 How an image is made
@@ -28,9 +28,9 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from calibkit import se3
-from calibkit.errors import DataError
-from calibkit.vision import CameraIntrinsics, CharucoBoardSpec, project_points
+from calibkit.core import se3
+from calibkit.core.errors import DataError
+from calibkit.core.vision import CameraIntrinsics, CharucoBoardSpec, project_points
 
 __all__ = ["RenderConfig", "VirtualCamera", "HandEyeRig", "make_rig", "default_intrinsics",
            "capture_session", "CapturedSession"]
@@ -437,7 +437,7 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
     q_cmd : (N, n) array
         Joint commands, rad / m.
     progress : bool
-        Show a progress bar over the images (:func:`calibkit.notebook.progress_bar`; silent
+        Show a progress bar over the images (:func:`calibkit.workflow.notebook.progress_bar`; silent
         in CI and smoke mode): rendering takes ~0.7 s per 1280×960 image.
 
     Returns
@@ -447,7 +447,7 @@ def capture_session(cell, rig: HandEyeRig, q_cmd, progress: bool = False):
         ``flange2base`` (N, 4, 4) true flange poses (pinocchio truth), ``target2cam``
         (N, 4, 4) true board poses, ``q_true`` (N, n).
     """
-    from calibkit.progress import progress_bar
+    from calibkit.core.progress import progress_bar
 
     q_cmd = np.asarray(q_cmd, dtype=float).reshape(-1, len(cell.joint_names))
     readings, images, F, C, qt = [], [], [], [], []

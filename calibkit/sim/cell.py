@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 from calibkit.sim.robot import SimConfig, TrueRobot
 from calibkit.sim.tracker import LaserTracker
 
@@ -28,7 +28,7 @@ class VirtualCell:
 
     Parameters
     ----------
-    model : calibkit.kinematics.KinematicModel
+    model : calibkit.core.kinematics.KinematicModel
         Nominal model of the robot (the true robot deviates from it).
     seed : int, optional
         Seed of everything random in the cell (true errors, tracker placement, noise); the
@@ -140,7 +140,7 @@ class VirtualCell:
         settle_s : float, optional
             Settle and measurement time at each pose, s.
         progress : bool, optional
-            Show a progress bar (:func:`calibkit.notebook.progress_bar`; silent in CI).
+            Show a progress bar (:func:`calibkit.workflow.notebook.progress_bar`; silent in CI).
 
         Returns
         -------
@@ -165,7 +165,7 @@ class VirtualCell:
             except DataError as e:
                 raise DataError(e.what, where=f"pose {i}, {e.where}", fix=e.fix) from None
         rows, q_true, t2b = [], [], []
-        from calibkit.progress import progress_bar
+        from calibkit.core.progress import progress_bar
 
         bar = progress_bar(len(q_cmd), "measuring poses", enabled=progress)
         for i, q in enumerate(q_cmd):
@@ -201,12 +201,12 @@ class VirtualCell:
         return df
 
     def measurement_set(self, df: pd.DataFrame, visible_only: bool = True):
-        """The :class:`~calibkit.measurements.MeasurementSet` of a :meth:`measure_poses` table.
+        """The :class:`~calibkit.core.measurements.MeasurementSet` of a :meth:`measure_poses` table.
 
         Drop-outs (``visible`` False) are left out when ``visible_only`` (the default); the
         cleaning step reports them with their reason instead when given the whole table.
         """
-        from calibkit.measurements import MeasurementSet
+        from calibkit.core.measurements import MeasurementSet
 
         d = df[df["visible"].to_numpy(bool)] if visible_only else df
         rot = None

@@ -5,7 +5,7 @@ The truth is pinocchio's RNEA (``pinocchio.rnea``) on a copy of the *true* robot
 the mounted payload) whose link inertias deviate from the nominal ones by realistic amounts
 (masses ±3 %, centres of mass ±5 mm, inertias ±10 %), plus reflected rotor inertia (armature),
 viscous and Coulomb friction, torque ripple, measurement noise, quantisation and saturation.
-The identification in :mod:`calibkit.payload` never sees any of this: it uses calibkit's nominal
+The identification in :mod:`calibkit.steps.payload` never sees any of this: it uses calibkit's nominal
 model, pinocchio's regressors and the logged, quantised encoder readings.
 
 What the sensors export is what a controller exports:
@@ -14,7 +14,7 @@ What the sensors export is what a controller exports:
   :meth:`~JointTorqueSensor.read_torques` at standstill, and
   :meth:`~JointTorqueSensor.record` — the log of a trajectory run at ``sample_rate_hz``:
   time, quantised encoder readings and joint torques (or motor currents), as a DataFrame in
-  the format of :func:`calibkit.payload.read_joint_log`. There are no velocities or
+  the format of :func:`calibkit.steps.payload.read_joint_log`. There are no velocities or
   accelerations in it, exactly as in a real robot's trace.
 * :class:`FTSensor` (the :class:`~calibkit.sim.sensors.WrenchSensor` protocol): a wrist
   force/torque sensor between flange and tool with offsets, noise and resolution;
@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 import pinocchio as pin
 
-from calibkit.errors import DataError, ModelError
+from calibkit.core.errors import DataError, ModelError
 
 __all__ = ["DynamicsConfig", "TrueDynamics", "JointTorqueSensor", "FTSensor",
            "measure_static_wrenches", "record_static_wrenches", "demo_tool", "dynamics_rng"]
@@ -420,7 +420,7 @@ class JointTorqueSensor:
         Parameters
         ----------
         trajectory : object with ``duration_s`` and ``evaluate(t) -> (q, qd, qdd)``
-            Commanded joint readings (e.g. :class:`calibkit.excitation.FourierTrajectory`),
+            Commanded joint readings (e.g. :class:`calibkit.steps.payload.excitation.FourierTrajectory`),
             starting and ending at rest.
         settle_s : float
             Standstill logged before and after the motion, s.
@@ -496,7 +496,7 @@ class JointTorqueSensor:
                                 f"[{r.lower[j]:.5g}, {r.upper[j]:.5g}].",
                                 where=f"trajectory sample {bad[0]}, joint {name}",
                                 fix="Design the trajectory within the joint limits "
-                                    "(calibkit.excitation.ExcitationLimits).")
+                                    "(calibkit.steps.payload.excitation.ExcitationLimits).")
         v, a = np.abs(qd).max(axis=0), np.abs(qdd).max(axis=0)
         for j, name in enumerate(self.joint_names):
             if v[j] > c.max_velocity or a[j] > c.max_acceleration:

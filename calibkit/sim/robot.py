@@ -35,7 +35,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 import pinocchio as pin
 
-from calibkit.errors import DataError, ModelError
+from calibkit.core.errors import DataError, ModelError
 
 __all__ = ["SimConfig", "TrueRobot"]
 
@@ -155,7 +155,7 @@ class TrueRobot:
 
     Parameters
     ----------
-    nominal : calibkit.kinematics.KinematicModel
+    nominal : calibkit.core.kinematics.KinematicModel
         Nominal model; only its URDF export, joint names/types/limits and link inertials are used.
     rng : numpy.random.Generator
         Draws the true errors at construction, then the noise of every move.

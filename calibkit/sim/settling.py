@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
-from calibkit.validate.conditions import RATED_JOINT_ACCEL, RATED_JOINT_SPEED
+from calibkit.core.errors import CalibkitError
+from calibkit.core.iso9283.conditions import RATED_JOINT_ACCEL, RATED_JOINT_SPEED
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ engineer declares for it (the TCP of the tool drawing, the payload from its data
 The declarations are what a fault-free cell would declare: the drawing's TCP is off the real one
 by the tool's manufacturing tolerance (0.1–0.3 mm, :data:`TCP_TOLERANCE_MM`), and the payload is
 the data sheet's mass to 0.1 kg and centre of mass to 1 mm. The training scenarios
-(:mod:`calibkit.scenarios`: ``bad_tcp``, ``wrong_payload``) override these declarations with
+(:mod:`calibkit.workflow.scenarios`: ``bad_tcp``, ``wrong_payload``) override these declarations with
 wrong ones; the analysis never reads the truth.
 """
 

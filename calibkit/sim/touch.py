@@ -4,7 +4,7 @@ a fixture that can be knocked.
 - :class:`TouchOperator` — what a commissioning engineer does with the jog keys, done on the
   virtual cell's ground truth: jogs the *true* robot (pinocchio truth, its own inverse
   kinematics) until the *true* tool tip touches a point within a jog accuracy, and records the
-  controller's joint readings. The fits (:mod:`calibkit.tcp`, :mod:`calibkit.frames`) then use
+  controller's joint readings. The fits (:mod:`calibkit.steps.tcp_frames`, :mod:`calibkit.core.frames`) then use
   the controller's model (nominal or calibrated), so the TCP error honestly includes the
   kinematic error.
 - :class:`VirtualWorld` — the cell's world (CAD) frame: where the robot base really stands and
@@ -13,8 +13,8 @@ a fixture that can be knocked.
   which can be moved (the "re-teach only the work object" demonstration).
 
 These are simulators, not analysis: nothing here is used by the step functions, and nothing
-here needs the step (:mod:`calibkit.tcp`, :mod:`calibkit.frames`). The controller's inverse
-kinematics is :func:`calibkit.compensate.inverse_kinematics`. The engineer's side (teaching a
+here needs the step (:mod:`calibkit.steps.tcp_frames`, :mod:`calibkit.core.frames`). The controller's inverse
+kinematics is :func:`calibkit.core.compensate.inverse_kinematics`. The engineer's side (teaching a
 work object from the touched points, the files) is the virtual operator's,
 :mod:`calibkit.workflow.virtual.tcp_frames`.
 """
@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibkit import se3
-from calibkit.errors import DataError
+from calibkit.core import se3
+from calibkit.core.errors import DataError
 
 __all__ = ["TouchOperator", "VirtualWorld", "VirtualFixture", "HOME_POSES", "TOOL_DOWN"]
 
@@ -39,7 +39,7 @@ HOME_POSES = {
 
 
 #: TCP orientation in base with the tool pointing straight down (x along base x): the default
-#: orientation of the work-object touches (``calibkit.tcp.touch_orientations(1)[0]``).
+#: orientation of the work-object touches (``calibkit.steps.tcp_frames.touch_orientations(1)[0]``).
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
 
 
@@ -55,7 +55,7 @@ def _check_frame(T, where: str) -> np.ndarray:
 
 class _KinematicController:
     """A bare kinematic model as the controller's model (no compliance, accuracy unknown): the
-    part of :class:`calibkit.tcp.ControllerModel` the operator uses."""
+    part of :class:`calibkit.steps.tcp_frames.ControllerModel` the operator uses."""
 
     compliance = None
     accuracy_mm = None
@@ -97,7 +97,7 @@ class TouchOperator:
     vcell : calibkit.sim.VirtualCell
     tcp2flange : (4, 4) array_like
         The tool's **true** TCP on the true flange (unknown to the fits).
-    model : calibkit.tcp.ControllerModel or KinematicModel
+    model : calibkit.steps.tcp_frames.ControllerModel or KinematicModel
         The controller's model: seeds the jogging, and drives the robot in :meth:`land`. A bare
         KinematicModel is driven as it is (no compliance, accuracy unknown); wrap it in a
         ControllerModel for what the TCP step records.
@@ -118,7 +118,7 @@ class TouchOperator:
         self.vcell = vcell
         self.robot = vcell.robot
         self.tcp2flange = _check_frame(tcp2flange, "TouchOperator.tcp2flange")
-        # a controller model (calibkit.tcp.ControllerModel: flange2base, deflection, ...) or a
+        # a controller model (calibkit.steps.tcp_frames.ControllerModel: flange2base, deflection, ...) or a
         # bare kinematic model, driven without compliance
         self.model = model if hasattr(model, "flange2base") else _KinematicController(model)
         self.jog_sigma = float(jog_sigma)
@@ -159,7 +159,7 @@ class TouchOperator:
         """Controller-model IK from home, approached in steps (continuation) for robustness."""
         from scipy.spatial.transform import Slerp
 
-        from calibkit.compensate import inverse_kinematics  # the controller's IK
+        from calibkit.core.compensate import inverse_kinematics# the controller's IK
 
         km = self.model.model
         q = self.q_home[None].copy()
@@ -359,7 +359,7 @@ class TouchOperator:
         (K, 3) array
             True tip positions in base (ground truth), m.
         """
-        from calibkit.compensate import inverse_kinematics
+        from calibkit.core.compensate import inverse_kinematics
 
         km = self.model.model
         out = []

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["LaserTracker", "TrackerReading", "segment_distances"]
 

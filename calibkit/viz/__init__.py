@@ -23,7 +23,7 @@ recorder keeps the same last-write-wins tree the server would.
 Units: metres and radians, frames in the robot's base frame unless said otherwise.
 The model is duck-typed: anything with ``joint_frames(q, params=None)`` returning
 ``(N, n + 2, 4, 4)`` (frame 0, joint frames 1..n, tool), like
-:class:`calibkit.kinematics.KinematicModel`.
+:class:`calibkit.core.kinematics.KinematicModel`.
 
 One module per concept; this package re-exports their names (``from calibkit.viz import X``
 and ``viz.X`` as before):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 
 # Colours (0xRRGGBB), one palette for all views.
 LINK_COLOR = 0xB8BEC6

@@ -12,7 +12,7 @@ import os
 import warnings
 from typing import Sequence
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 
 
 def _meshcat():

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 from calibkit.viz.colors import LINK_COLOR, POINT_COLOR, _rgb, error_colors
 from calibkit.viz.page import _meshcat
 from calibkit.viz.scene import Scene

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 from calibkit.viz.colors import (AXIS_COLOR, BASE_COLOR, LINK_COLOR, PRISMATIC_COLOR, TOOL_COLOR,
                                  _color_int, _rgb)
 from calibkit.viz.page import _meshcat

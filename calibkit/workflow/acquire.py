@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 from calibkit import inputs as _inputs
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 __all__ = ["acquire", "StepFiles"]
 

@@ -4,7 +4,7 @@ The notebooks are the procedure (one code path each, real or virtual cell); this
 checklist order with nbclient, as a commissioning engineer would in JupyterLab, and stops at the
 first step that cannot go on, naming it and the missing input. Manual checklist items are
 ticked by the script and recorded as such; on a real cell the *safety* items
-(:data:`calibkit.ui.SAFETY_ITEMS`) are ticked only when the operator confirms them
+(:data:`calibkit.workflow.ui.SAFETY_ITEMS`) are ticked only when the operator confirms them
 (``--confirm ITEM,...`` or ``--confirm all``, recorded with ``--operator``'s name).
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Iterable
 
 from calibkit.cell import STEPS, Cell
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 from calibkit.inputs import step_name
 
 __all__ = ["run_cell", "select_steps"]
@@ -74,7 +74,7 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
         The first step that failed, with its notebook's error (a missing input names the
         ``calibkit import`` command to run).
     """
-    from calibkit.demo import execute_notebook, list_notebooks
+    from calibkit.workflow.demo import execute_notebook, list_notebooks
 
     cell = cell if isinstance(cell, Cell) else Cell.open(cell)
     steps = list(steps) if steps is not None else list(STEPS)
@@ -110,7 +110,7 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
             echo(f"  {step} done ({timings[step]:.0f} s)")
     pdf = None
     if report:
-        from calibkit.report.builder import build_report
+        from calibkit.workflow.report_builder import build_report
 
         pdf = build_report(cell)
         echo(f"report: {pdf}")

@@ -25,7 +25,7 @@ PRODUCERS: dict[str, str] = {
 
 def produce(cell, step: str, **options) -> list[str]:
     """Run the virtual operator of ``step`` on a virtual cell; the raw names it stored."""
-    from calibkit.errors import CellError
+    from calibkit.core.errors import CellError
     from calibkit.inputs import step_name
 
     step = step_name(step)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 from calibkit.inputs import store_input
 
 __all__ = ["virtual_cell", "measure", "produce", "write_sample"]
@@ -24,7 +24,7 @@ WARM_UP_S = 2 * 3600.0
 def virtual_cell(cell, **kw):
     """The virtual cell as the earlier steps left it, with the tool's true payload mounted
     (:func:`calibkit.sim.tool.true_tool`; ``payload_kg=`` etc. override)."""
-    from calibkit.scenarios import open_virtual_cell
+    from calibkit.workflow.scenarios import open_virtual_cell
     from calibkit.sim.tool import true_tool
 
     tool = true_tool(cell.virtual_seed)
@@ -70,13 +70,13 @@ def measure(cell, plans: dict, *, warm_up_s: float = WARM_UP_S, vcell=None,
 
 def produce(cell, warm_up_s: float = WARM_UP_S, progress: bool = False, **_) -> list[str]:
     """Run ``steps/03_collect/plan.csv`` (fit poses -> ``train``, hold-out -> ``validation``)."""
-    from calibkit.poses.plan_csv import read_plan_csv
+    from calibkit.io.plan_csv import read_plan_csv
 
     path = cell.step_dir(STEP) / "plan.csv"
     if not path.is_file():
         raise CellError("The virtual robot has no plan to run.", where=str(path),
                         fix="plan the poses first (notebook 03's plan cell, "
-                            "calibkit.collect.plan).")
+                            "calibkit.steps.collect.step.plan).")
     p = read_plan_csv(path)
     role = np.asarray(p["role"])
     plans = {"train": p["q"][role == "fit"], "validation": p["q"][role == "holdout"]}
@@ -86,17 +86,17 @@ def produce(cell, warm_up_s: float = WARM_UP_S, progress: bool = False, **_) -> 
 
 
 def write_sample(out_dir, seed: int = 7) -> dict:
-    """The recorded session of ``sample_data/03_collect/`` (:func:`calibkit.sample.
+    """The recorded session of ``sample_data/03_collect/`` (:func:`calibkit.workflow.sample.
     write_sample_data`): file name -> sha256."""
-    from calibkit.sample import write_sample_data
+    from calibkit.workflow.sample import write_sample_data
 
     return write_sample_data(out_dir, seed=seed)
 
 
 def open_plain(cell, **kw):
     """The virtual cell as the earlier steps left it, nothing mounted unless given (what
-    ``calibkit.collect.virtual_cell`` gave notebooks 06 and 08 before the file boundary)."""
-    from calibkit.scenarios import open_virtual_cell
+    ``calibkit.steps.collect.step.virtual_cell`` gave notebooks 06 and 08 before the file boundary)."""
+    from calibkit.workflow.scenarios import open_virtual_cell
 
     if cell.virtual_seed is None:
         raise CellError("This is a real cell: there is no virtual cell to measure with.",

@@ -44,12 +44,12 @@ def capture(cell, smoke: bool = False, n_views: int | None = None, image_size=No
         With the truth (tests and benchmarks only).
     truth : dict
     """
-    from calibkit import scenarios
+    from calibkit.workflow import scenarios
     from calibkit.workflow.virtual.collect import open_plain as virtual_cell
-    from calibkit.handeye.config import board_for_cell, set_handeye, setup_for_cell
-    from calibkit.handeye.planning import plan_views
+    from calibkit.steps.handeye.config import board_for_cell, set_handeye, setup_for_cell
+    from calibkit.steps.handeye.planning import plan_views
     from calibkit.sim.camera import capture_session, default_intrinsics, make_rig
-    from calibkit.tcp import model_for_cell
+    from calibkit.steps.tcp_frames import model_for_cell
 
     setup = setup_for_cell(cell, setup)
     n_views = n_views or (8 if smoke else 15)
@@ -149,7 +149,7 @@ def write_sample(out_dir, seed: int = 7, n_views: int = 11, image_size=(640, 480
             dst = out / Path(n).name
             shutil.copyfile(cell.path / "raw" / n, dst)
             paths.append(dst)
-        from calibkit.handeye.config import board_for_cell
+        from calibkit.steps.handeye.config import board_for_cell
 
         b = board_for_cell(cell)
     readme = out / "README.md"

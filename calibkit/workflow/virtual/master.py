@@ -8,7 +8,7 @@ operator does the same on :class:`~calibkit.sim.VirtualCell`: :func:`read_refere
 virtual reference cartridge, :func:`apply_zero_correction` types corrections into the
 controller and :func:`simulate_motor_replacement` is the "motor replaced" service (option
 ``service_joint``). The operator plays the engineer: it takes the corrections from the step's
-own analysis (:func:`calibkit.mastering.mastering_from_marks` on the file it just wrote).
+own analysis (:func:`calibkit.steps.master.mastering_from_marks` on the file it just wrote).
 
 What the operator did to the robot (motors replaced, corrections entered) is the virtual
 controller's state: it is kept in ``CELL/virtual/master_events.json`` and replayed by
@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import CellError, DataError
+from calibkit.core.errors import CellError, DataError
 from calibkit.inputs import store_input
 from calibkit.io import mastering as mio
-from calibkit.mastering.geometry import _revolute_mask
+from calibkit.steps.master.geometry import _revolute_mask
 
 __all__ = ["produce", "open_virtual_cell", "read_reference_marks", "apply_zero_correction",
            "simulate_motor_replacement", "find_reference_pose", "probe_sweep_ranges",
@@ -113,7 +113,7 @@ def apply_zero_correction(vcell, corrections) -> None:
     ----------
     vcell : calibkit.sim.VirtualCell
     corrections : (n,) array_like
-        rad / m, as :attr:`calibkit.mastering.MasteringCheck.corrections`.
+        rad / m, as :attr:`calibkit.steps.master.MasteringCheck.corrections`.
     """
     c = np.asarray(corrections, float).reshape(len(vcell.joint_names))
     if not np.all(np.isfinite(c)):
@@ -179,7 +179,7 @@ def open_virtual_cell(cell, **kwargs):
     **kwargs
         Passed to :class:`~calibkit.sim.VirtualCell`.
     """
-    from calibkit.scenarios import apply_to_vcell
+    from calibkit.workflow.scenarios import apply_to_vcell
     from calibkit.sim import VirtualCell
 
     if cell.virtual_seed is None:
@@ -257,7 +257,7 @@ def probe_sweep_ranges(vcell, q_ref, max_half_span=None, step_deg: float = 5.0,
 def sweep_plan(vcell, model, n_points: int = 20, step_deg: float = 5.0,
                n_candidates: int = 8) -> pd.DataFrame:
     """A new sweep plan around a reference pose found by probing (:func:`find_reference_pose`)."""
-    from calibkit.mastering.sweeps import plan_sweeps
+    from calibkit.steps.master.sweeps import plan_sweeps
 
     q_ref, ranges = find_reference_pose(vcell, n_candidates=n_candidates, step_deg=step_deg)
     return plan_sweeps(model, q_ref, ranges, n_points=n_points)
@@ -305,8 +305,8 @@ def produce(cell, n_points: int = 20, step_deg: float = 5.0, service_joint: str 
     list of str
         The raw names stored.
     """
-    from calibkit.mastering import mastering_from_marks
-    from calibkit.mastering.session import plan_path, read_plan
+    from calibkit.steps.master import mastering_from_marks
+    from calibkit.steps.master.session import plan_path, read_plan
 
     model = cell.model()
     names = list(model.joint_names)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 from calibkit.inputs import store_input
 
 STEP = "06_payload"
@@ -122,7 +122,7 @@ def write_sample(out_dir, seed: int = 7, rate_hz: float = 125.0) -> list[Path]:
     the programme files are copied out. The truth is :func:`truth` of the seed, not in the files.
     """
     from calibkit.cell import Cell
-    from calibkit.excitation import programme
+    from calibkit.steps.payload.excitation import programme
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

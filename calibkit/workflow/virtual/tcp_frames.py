@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit import se3
+from calibkit.core import se3
 from calibkit.inputs import store_input
 from calibkit.io.joint_readings import write_joint_readings
 from calibkit.io.points import write_points
@@ -38,7 +38,7 @@ def _scene(cell, jog_sigma_mm=0.05, tool_xyz_mm=None, tool_rpy_deg=None):
     from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.sim.tool import true_tool
     from calibkit.sim.touch import TouchOperator
-    from calibkit.tcp import model_for_cell
+    from calibkit.steps.tcp_frames import model_for_cell
 
     vc = virtual_cell(cell)
     vc.warm_up(2 * 3600.0)
@@ -51,8 +51,8 @@ def _scene(cell, jog_sigma_mm=0.05, tool_xyz_mm=None, tool_rpy_deg=None):
 
 
 def _plan(cell):
-    from calibkit.errors import CalibkitError
-    from calibkit.tcp import step
+    from calibkit.core.errors import CalibkitError
+    from calibkit.steps.tcp_frames import step
 
     try:
         return step.read_touch_plan(cell.step_dir(STEP) / step.PLAN)
@@ -63,7 +63,7 @@ def _plan(cell):
 def teach_wobj(operator, fixture, tcp2flange, rotation=None, point_sigma=None,
                name="wobj2base"):
     """Touch a fixture's three marks; the 3-point frame of the points the controller computes."""
-    from calibkit.frames import frame_from_3_points
+    from calibkit.core.frames import frame_from_3_points
     from calibkit.sim.touch import TOOL_DOWN
 
     R = TOOL_DOWN if rotation is None else np.asarray(rotation, float)
@@ -76,8 +76,8 @@ def teach_wobj(operator, fixture, tcp2flange, rotation=None, point_sigma=None,
 
 
 def portability(operator, fixture, moved, tcp2flange, rotation=None) -> dict:
-    """:func:`calibkit.frames.portability_check` against the truth (where the true tip lands)."""
-    from calibkit.frames import portability_check
+    """:func:`calibkit.core.frames.portability_check` against the truth (where the true tip lands)."""
+    from calibkit.core.frames import portability_check
     from calibkit.sim.touch import TOOL_DOWN
 
     X = np.asarray(tcp2flange, float)
@@ -96,7 +96,7 @@ def _store_joints(cell, kind, name, q, names, text, comment, role=None):
 
 def _store_ms(cell, kind, name, q, points, joint_names, role=None, std=None):
     from calibkit.io.readers import write_calibkit_csv
-    from calibkit.measurements import MeasurementSet
+    from calibkit.core.measurements import MeasurementSet
 
     ms = MeasurementSet(list(joint_names), np.asarray(q, float),
                         np.asarray(points, float).reshape(len(q), 1, 3),
@@ -122,9 +122,9 @@ def produce(cell, jog_sigma_mm: float = 0.05, n_tracker_poses: int | None = None
     frames : bool
         Also the tracker nests, base poses and frame touches.
     """
-    from calibkit.notebook import smoke_mode
+    from calibkit.workflow.notebook import smoke_mode
     from calibkit.sim.touch import VirtualFixture, VirtualWorld
-    from calibkit.tcp import step
+    from calibkit.steps.tcp_frames import step
 
     vc, cm, op = _scene(cell, jog_sigma_mm, tool_xyz_mm, tool_rpy_deg)
     names = cm.model.joint_names
@@ -194,7 +194,7 @@ def effective_truth(cell, n: int = 8) -> dict:
     :meth:`calibkit.sim.touch.TouchOperator.effective_truth` at 8 orientations other than the
     touches', on the default pin of the virtual cell of ``cell``'s seed.
     """
-    from calibkit.tcp import touch_orientations
+    from calibkit.steps.tcp_frames import touch_orientations
 
     _, _, op = _scene(cell)
     point = op.default_point()

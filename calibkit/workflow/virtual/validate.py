@@ -15,7 +15,7 @@ the cube's check poses.
 
 The same Cartesian test targets are commanded with the nominal model (what the controller does
 by itself) and with the calibrated model (compensated targets,
-:func:`calibkit.compensate.compensate_targets`, with the test load declared), measured in the
+:func:`calibkit.core.compensate.compensate_targets`, with the test load declared), measured in the
 same tracker registration, so the difference is the model alone (:class:`VirtualValidation`).
 The cube poses are new: none was used in the fit (hold-out). :class:`PoseTest` and
 :class:`PathTest` hold what was attained and give the standard's characteristics.
@@ -28,7 +28,7 @@ What the virtual cell can and cannot show
 - **Speed** does not change a static pose in the virtual cell: the true robot has no servo lag,
   friction or dynamics-dependent pose error, so AP and RP are the same at 100/50/10 % speed
   (up to noise) — said so in the tables rather than faked. Speed does change the *transient*:
-  :func:`~calibkit.validate.settling.settling_record` is a documented virtual-cell scenario
+  :func:`~calibkit.steps.validate.settling.settling_record` is a documented virtual-cell scenario
   that produces the tracker time series from which the pose stabilisation time and overshoot
   are computed.
 - **Paths** are quasi-static: the virtual cell has no trajectory generator, so a path is a
@@ -51,15 +51,15 @@ from dataclasses import dataclass  # noqa: F401
 
 import numpy as np
 
-from calibkit import iso9283
-from calibkit.compensate import compensate_targets, inverse_kinematics
-from calibkit.errors import CalibkitError, CellError
+from calibkit.core import iso9283
+from calibkit.core.compensate import compensate_targets, inverse_kinematics
+from calibkit.core.errors import CalibkitError, CellError
 from calibkit.sim.settling import SettlingModel, settling_record
-from calibkit.validate.conditions import (RATED_JOINT_ACCEL, RATED_JOINT_SPEED, RATED_LOAD_KG,
+from calibkit.core.iso9283.conditions import (RATED_JOINT_ACCEL, RATED_JOINT_SPEED, RATED_LOAD_KG,
                                           STANDARD_CONDITIONS, Condition)
-from calibkit.validate.cube import CubePlan
-from calibkit.validate.measured import PathTest, PoseTest
-from calibkit.validate.source import IdentificationSource
+from calibkit.steps.validate.cube import CubePlan
+from calibkit.steps.validate.measured import PathTest, PoseTest
+from calibkit.steps.validate.source import IdentificationSource
 
 STEP = "08_validate"
 
@@ -80,7 +80,7 @@ def quick_identification(vcell, model=None, n_train: int = 60, n_validation: int
     -------
     IdentificationSource
     """
-    from calibkit.identify import identify
+    from calibkit.core.identification import identify
 
     model = vcell.model if model is None else model
     if payload_kg is None:
@@ -113,7 +113,7 @@ class VirtualValidation:
     ----------
     vcell : calibkit.sim.VirtualCell
         The cell (warmed up for the pose tests).
-    result : calibkit.identify.IdentificationResult
+    result : calibkit.core.identification.IdentificationResult
         The calibration under test; its ``instrument2base`` registers the tracker and its
         ``target2tool[0]`` is the measuring point.
     plan : CubePlan
@@ -483,7 +483,7 @@ def produce(cell, n_cycles: int | None = None, path_cycles: int = 10, settling_c
     from calibkit.workflow.virtual.collect import open_plain as virtual_cell
     from calibkit.inputs import store_input
     from calibkit.io.iso_log import iso_log_text
-    from calibkit.validate.programs import ISO_TEST, read_iso_test
+    from calibkit.steps.validate.programs import ISO_TEST, read_iso_test
 
     p = cell.step_dir(STEP) / ISO_TEST
     if not p.is_file():
@@ -545,8 +545,8 @@ def write_sample(out_dir, seed: int = 7, collect_files=None) -> list:
     import tempfile
 
     from calibkit.cell import Cell
-    from calibkit.validate import calibration_from_cell, plan, write_programme
-    from calibkit.validate.programs import read_iso_test
+    from calibkit.steps.validate import calibration_from_cell, plan, write_programme
+    from calibkit.steps.validate.programs import read_iso_test
 
     root = Path(__file__).resolve().parents[3]
     if collect_files is None:
@@ -595,7 +595,7 @@ def calibrate_from_files(cell, collect_files: dict, workdir) -> None:
     """Notebooks 03 (with ``files``) and 04 on ``cell``, smoke sizes, auto-accepted."""
     import nbformat
 
-    from calibkit.demo import execute_notebook
+    from calibkit.workflow.demo import execute_notebook
 
     nbs = Path(__file__).resolve().parents[3] / "notebooks"
     env = {"CALIBKIT_CELL": str(cell.path), "CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "1",

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 #: Wall-clock time of the virtual robot's switch-on, written in the drift table's timestamps.
 T_START = "2024-05-02T07:00:00"
@@ -123,7 +123,7 @@ def produce(cell, n_reference_poses: int = 3, duration_min: float = 150.0,
         The raw name stored.
     """
     from calibkit.inputs import store_input
-    from calibkit.scenarios import open_virtual_cell
+    from calibkit.workflow.scenarios import open_virtual_cell
 
     vcell = open_virtual_cell(cell)
     model = cell.model()

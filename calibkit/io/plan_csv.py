@@ -1,0 +1,98 @@
+"""The pose plan as CSV: the file the Collect step and the robot-side tooling read.
+
+``#`` header lines (:data:`PLAN_CSV_MAGIC` first, then ``joints``, ``units`` and any metadata
+as ``# key: value``), then the table ``pose,role,<joints...>`` with one row per pose (role
+``fit`` / ``holdout``, or an ISO point label). Joint values are rad (revolute) / m
+(prismatic), written with 10 significant digits; the file is written atomically.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calibkit.core.errors import DataError
+
+PLAN_CSV_MAGIC = "# calibkit pose plan v1"
+
+
+def write_plan_csv(path, q, joint_names, role="fit", meta: dict | None = None):
+    """Write joint targets as CSV: ``#`` header lines, then ``pose,role,<joints...>``.
+
+    Parameters
+    ----------
+    path : str or Path
+    q : (N, n) array
+        rad (revolute) / m (prismatic).
+    joint_names : list of str
+    role : str or sequence of str
+        ``fit`` / ``holdout`` per pose (or one for all).
+    meta : dict, optional
+        More header lines (``# key: value``).
+
+    Returns
+    -------
+    Path
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    q = np.atleast_2d(np.asarray(q, float))
+    if q.shape[1] != len(joint_names):
+        raise DataError(f"{q.shape[1]} joint columns for {len(joint_names)} joint names.",
+                        where=str(path))
+    roles = [role] * len(q) if isinstance(role, str) else list(role)
+    lines = [PLAN_CSV_MAGIC, f"# joints: {','.join(joint_names)}",
+             "# units: rad (revolute) / m (prismatic)"]
+    for k, v in (meta or {}).items():
+        lines.append(f"# {k}: {v}")
+    lines.append(",".join(["pose", "role", *joint_names]))
+    for i, (row, r) in enumerate(zip(q, roles)):
+        lines.append(",".join([str(i), r, *(f"{v:.10g}" for v in row)]))
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def read_plan_csv(path) -> dict:
+    """Read a plan written by :func:`write_plan_csv`.
+
+    Returns
+    -------
+    dict: ``q`` (N, n), ``joint_names``, ``role`` (list of str), ``meta`` (dict of str).
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise DataError(f"Cannot read the plan: {e.strerror}.", where=str(path)) from None
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != PLAN_CSV_MAGIC:
+        raise DataError("Not a calibkit pose plan (first line is not "
+                        f"{PLAN_CSV_MAGIC!r}).", where=str(path))
+    meta, body = {}, []
+    for ln in lines[1:]:
+        if ln.startswith("#"):
+            k, _, v = ln[1:].partition(":")
+            meta[k.strip()] = v.strip()
+        elif ln.strip():
+            body.append(ln)
+    header = body[0].split(",")
+    if header[:2] != ["pose", "role"]:
+        raise DataError("Plan table must start with columns pose,role.", where=f"{path}, line "
+                        f"{lines.index(body[0]) + 1}")
+    q, roles = [], []
+    for k, ln in enumerate(body[1:]):
+        cells = ln.split(",")
+        if len(cells) != len(header):
+            raise DataError(f"Row has {len(cells)} cells for {len(header)} columns.",
+                            where=f"{path}, pose row {k}")
+        try:
+            q.append([float(c) for c in cells[2:]])
+        except ValueError:
+            raise DataError("Non-numeric joint value.", where=f"{path}, pose row {k}") from None
+        roles.append(cells[1])
+    return {"q": np.array(q).reshape(-1, len(header) - 2), "joint_names": header[2:],
+            "role": roles, "meta": meta}

@@ -1,0 +1,1 @@
+"""Step 04, Identify: the step glue (``step.py``) over :mod:`calibkit.core.identification`."""
