@@ -24,6 +24,10 @@ ENV = {"CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "1", "CALIBKIT_CONFIRM": "
        "CALIBKIT_OPERATOR": "test"}
 
 
+#: a real cell's settings as `calibkit new --instrument ... --payload-kg ...` records them
+TRACKER = {"instrument": "laser_tracker", "mpe_um": 15.0, "mpe_um_per_m": 6.0, "goal_mm": 0.2,
+           "payload_kg": 10.0, "payload_com_mm": [0.0, 0.0, 50.0]}  # sample_data/03_collect
+
 def _log(tmp_path, test="pose", run="before", **over):
     n = 10
     cols = {"point": [f"P{k % 5 + 1}" for k in range(n)], "cycle": [k // 5 + 1 for k in range(n)],
@@ -93,7 +97,7 @@ def test_real_type_cell_validated_from_imported_logs(tmp_path):
     sample ISO 9283 logs imported, notebook 08 headless: AP before ≈ 2 mm and after ≈ 0.02 mm,
     each pose's AP within 10 µm of the true positions' and RP within 2.5× the true scatter
     combined with the tracker's noise (the seed's known answer)."""
-    cell = Cell.create(tmp_path / "cell", robot="ur10e")
+    cell = Cell.create(tmp_path / "cell", robot="ur10e", settings=TRACKER)
     env = {**ENV, "CALIBKIT_CELL": str(cell.path)}
     execute_notebook(_with_files("03_collect.ipynb", tmp_path, _collect_files()),
                      tmp_path / "03.out.ipynb", env=env, cwd=NOTEBOOKS_DIR)
@@ -125,11 +129,10 @@ def test_ipa_iso_cubes_through_notebook_08_on_a_real_ur10_cell(public_datasets, 
     cubes, another session) imported as the 08 pose test: 68 cubes, nominal AP per cube
     0.3–3 mm, the result and the report section from the file alone."""
     d = public_datasets / "ipa-ur10"
-    cell = Cell.create(tmp_path / "ur10", robot="ur10")
-    cfg = yaml.safe_load((cell.path / "cell.yaml").read_text())
-    cfg["tolerances"]["accuracy_goal_mm"] = 1.0  # a UR10 across sessions: tenths, not 0.2
-    (cell.path / "cell.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    cell = Cell.open(cell.path)
+    # the IPA tool is a tracker reflector in its holder: no payload worth declaring
+    cell = Cell.create(tmp_path / "ur10", robot="ur10", settings={
+        **TRACKER, "goal_mm": 1.0, "payload_kg": 0.0, "payload_com_mm": [0.0, 0.0, 0.0]})
+    cell = Cell.open(cell.path)  # goal 1 mm: a UR10 across sessions, tenths, not 0.2
     env = {**ENV, "CALIBKIT_CELL": str(cell.path)}
     lines = (d / "measurements_random_poses_C.csv").read_bytes().splitlines(keepends=True)
     files = {}
@@ -138,7 +141,11 @@ def test_ipa_iso_cubes_through_notebook_08_on_a_real_ur10_cell(public_datasets, 
         files[role] = str(tmp_path / f"C_{role}.csv")
     execute_notebook(_with_files("03_collect.ipynb", tmp_path, files), tmp_path / "03.out.ipynb",
                      env=env, cwd=NOTEBOOKS_DIR)
-    execute_notebook(NOTEBOOKS_DIR / "04_identify.ipynb", tmp_path / "04.out.ipynb", env=env,
+    nb = nbformat.read(NOTEBOOKS_DIR / "04_identify.ipynb", 4)  # level full, as test_real_cell
+    c = next(c for c in nb.cells if c.cell_type == "code" and "level = None" in c.source)
+    c.source = c.source.replace("level = None", 'level = "full"', 1)
+    nbformat.write(nb, tmp_path / "04_identify.ipynb")
+    execute_notebook(tmp_path / "04_identify.ipynb", tmp_path / "04.out.ipynb", env=env,
                      cwd=NOTEBOOKS_DIR)
     nb = _with_files("08_validate.ipynb", tmp_path,
                      {"pose_test": [str(d / "measurements_iso_cubes_D.csv")]})
