@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 
 from calibkit import seal
-from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file# noqa: F401 (re-exported)
+from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file  # noqa: F401 (re-exported)
 from calibkit.core.errors import CellError
 
 SCHEMA = "calibkit.result/1"
@@ -460,7 +460,7 @@ class Cell:
         given = {k: v for k, v in (self.config.get("tool") or {}).items() if v is not None}
         out = {}
         if self.virtual_seed is not None:
-            from calibkit.sim.tool import declared_tool# lazy: only virtual cells need the sim
+            from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
 
             out = declared_tool(self.virtual_seed)
         out.update(given)
@@ -491,7 +491,7 @@ class Cell:
 
     def model(self):
         """The nominal robot model, via :func:`calibkit.core.kinematics.load_model`."""
-        from calibkit.core.kinematics import load_model# lazy: cell.py does not need the math core
+        from calibkit.core.kinematics import load_model  # lazy: cell.py does not need the math core
         r = self.robot
         return load_model(self.model_source(), base_frame=r.get("base_frame"),
                           tool_frame=r.get("tool_frame"), joints=r.get("joints"))

@@ -162,7 +162,7 @@ def tracker_rough_setup(cell) -> dict | None:
         return {"position_m": inst["position_m"], "target_offset_m": inst["target_offset_m"],
                 "target_normal": inst.get("target_normal", [0.0, 0.0, 1.0])}
     if cell.virtual_seed is not None:
-        from calibkit.sim.setup import tape_measured_tracker# lazy: only virtual cells
+        from calibkit.sim.setup import tape_measured_tracker  # lazy: only virtual cells
 
         return tape_measured_tracker(cell.model(), cell.virtual_seed)
     return None

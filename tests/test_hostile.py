@@ -409,7 +409,7 @@ def test_class5_step_output_edited(tmp_path, name):
 
 
 def test_class5_tampered_result_in_report(tmp_path):
-    from calibkit.report import build_report
+    from calibkit.workflow.report_builder import build_report
 
     c = _cell(tmp_path)
     _chain(c)

@@ -11,8 +11,9 @@ pypdf = pytest.importorskip("pypdf")
 typst = pytest.importorskip("typst")
 
 import calibkit.report as report  # noqa: E402
-from calibkit.cell import Cell# noqa: E402
-from calibkit.report import build_report, escape, fmt, register_section, table# noqa: E402
+from calibkit.cell import Cell  # noqa: E402
+from calibkit.report import escape, fmt, register_section, table  # noqa: E402
+from calibkit.workflow.report_builder import build_report  # noqa: E402
 
 DAY = dt.date(2025, 3, 14)
 

@@ -239,7 +239,8 @@ def test_result_and_report_section(setup, tmp_path):
     import pypdf
 
     from calibkit.cell import Cell
-    from calibkit.report import build_report, fmt
+    from calibkit.report import fmt
+    from calibkit.workflow.report_builder import build_report
 
     cell = Cell.create(tmp_path / "cell", robot="ur10e", virtual_seed=7)
     run = V.ValidationRun(setup["src"], setup["plan"], 12.5, pose_tests=[setup["ref"]])
@@ -369,7 +370,7 @@ def test_notebook_08_records_a_failing_validation(tmp_path):
 
     import pypdf
 
-    from calibkit.report import build_report
+    from calibkit.workflow.report_builder import build_report
 
     pdf = build_report(cell, date="2025-01-02")
     text = " ".join(p.extract_text() for p in pypdf.PdfReader(str(pdf)).pages)

@@ -25,7 +25,7 @@ from calibkit.io.ipa import handeye_transforms, read_ipa, read_ipa_handeye, read
 from calibkit.io.readers import (read_calibkit_csv, read_measurements, sniff_format,
                                  write_calibkit_csv)
 
-from calibkit.io.streams import clock_offset, pair_plateaus, static_plateaus# noqa: E402
+from calibkit.io.streams import clock_offset, pair_plateaus, static_plateaus  # noqa: E402
 
 __all__ = ["clock_offset", "pair_plateaus", "static_plateaus", "handeye_transforms", "load_table", "read_calibkit_csv", "read_figaroh",
            "read_generic_csv", "read_ipa", "read_ipa_handeye", "read_ipa_transform",

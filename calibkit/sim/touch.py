@@ -159,7 +159,7 @@ class TouchOperator:
         """Controller-model IK from home, approached in steps (continuation) for robustness."""
         from scipy.spatial.transform import Slerp
 
-        from calibkit.core.compensate import inverse_kinematics# the controller's IK
+        from calibkit.core.compensate import inverse_kinematics  # the controller's IK
 
         km = self.model.model
         q = self.q_home[None].copy()

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Iterable
 
 from calibkit.core.errors import CalibkitError
-from calibkit.core.progress import progress_bar# noqa: F401  (notebooks' progress bars)
+from calibkit.core.progress import progress_bar  # noqa: F401  (notebooks' progress bars)
 
 __all__ = [
     "CELL_ENV",

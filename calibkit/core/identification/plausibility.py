@@ -70,7 +70,7 @@ def _sigma_mm(ms) -> float | None:
 
 
 def _frames_rms(model, ms) -> float:
-    from calibkit.core.identification.api import identify# api calls this module
+    from calibkit.core.identification.api import identify  # api calls this module
 
     try:
         r = identify(model, ms, "frames", orientation=False, select=None, check=None)

@@ -99,7 +99,7 @@ class IdentificationResult:
         dict: statistics of point 1 (see :func:`position_error_stats`) plus
         ``rms_mm_all_points`` when ``ms`` has several points.
         """
-        from calibkit.core.identification.api import identify# api builds results: imported when used
+        from calibkit.core.identification.api import identify  # api builds results: imported when used
 
         _check_joint_names(self.model, ms)
         res = self

@@ -29,7 +29,7 @@ import pandas as pd
 from calibkit import cell_config
 from calibkit import inputs as _inputs
 from calibkit.core.cleaning import clean
-from calibkit.collected import collected_sets, read_mapping, read_source# noqa: F401
+from calibkit.collected import collected_sets, read_mapping, read_source  # noqa: F401
 from calibkit.core.errors import CellError
 from calibkit.io import read_measurements
 from calibkit.io.generic import load_table

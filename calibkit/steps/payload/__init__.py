@@ -69,6 +69,6 @@ __all__ = [
     "consistency_table", "formats_table",
 ]
 
-from calibkit.steps.payload import files as _files# noqa: E402
+from calibkit.steps.payload import files as _files  # noqa: E402
 
 _files._register()

@@ -32,7 +32,7 @@ import numpy as np
 from calibkit.core.errors import DataError
 # the limits and the pose helpers live beside the payload code that also needs them (the F/T
 # pose plan), so that calibkit.steps.payload never imports this module
-from calibkit.steps.payload.limits import ExcitationLimits, _center_pose, _clearance_points# noqa: F401
+from calibkit.steps.payload.limits import ExcitationLimits, _center_pose, _clearance_points  # noqa: F401
 
 __all__ = ["PRESETS", "ExcitationLimits", "FourierTrajectory", "ExcitationDesign",
            "design_excitation", "excitation_condition", "regressor_weights"]

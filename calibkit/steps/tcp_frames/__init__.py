@@ -35,8 +35,8 @@ from calibkit.steps.tcp_frames.position import (TcpResult, TcpWarning, relative_
 from calibkit.steps.tcp_frames.result import result_record, tcp_frame
 from calibkit.steps.tcp_frames.rotate import rotate_about_tcp_poses, tip_sweep
 from calibkit.steps.tcp_frames.touches import read_joint_readings, touch_orientations
-from calibkit.steps.tcp_frames import inputs as _inputs# noqa: F401,E402 - registers the step's input kinds
-from calibkit.steps.tcp_frames import step# noqa: E402
+from calibkit.steps.tcp_frames import inputs as _inputs  # noqa: F401,E402 - registers the step's input kinds
+from calibkit.steps.tcp_frames import step  # noqa: E402
 
 __all__ = [
     "TcpResult", "OrientationResult", "ControllerModel", "TcpWarning",

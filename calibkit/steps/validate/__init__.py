@@ -45,7 +45,7 @@ from calibkit.steps.validate.tables import (before_after_table, load_shift, pose
                                       validation_gap)
 from calibkit.steps.validate.measured import PathTest, PoseTest
 from calibkit.steps.validate.logs import plan_from_log, validation_run
-from calibkit.steps.validate import kinds as _kinds# noqa: F401  (registers the input kinds)
+from calibkit.steps.validate import kinds as _kinds  # noqa: F401  (registers the input kinds)
 from calibkit.steps.validate.step import (analyse, attained_scene, plan, rated_load, result_figures,
                                    result_tables,
                                    test_poses, verdict_line, write_programme)

@@ -33,7 +33,7 @@ from calibkit.steps.warmup.fits import (FirstOrderFit, LinearTemperatureFit, Sha
                                    fit_linear_temperature)
 from calibkit.steps.warmup.logs import LogDrift, drift_from_log
 from calibkit.steps.warmup.result import warmup_result
-from calibkit.steps.warmup import inputs as _inputs# noqa: F401  (registers the input kinds)
+from calibkit.steps.warmup import inputs as _inputs  # noqa: F401  (registers the input kinds)
 from calibkit.steps.warmup.sources import (analyse_inputs, analyse_log, drift_table_from_log,
                                       drift_table_from_streams, early_look, repeated_poses,
                                       warm_tolerances)
