@@ -311,7 +311,8 @@ def test_notebook_04_in_jupyterlab_in_chromium(chromium, virtual_cell_factory, n
     print(f"\nbrowser test screenshots: {shots}")
     record_property("screenshots", str(shots))
     # Smoke sizes; no auto-accept, so the checklist waits for the clicks below.
-    env = {"CALIBKIT_CELL": str(cell.path), "CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "0"}
+    env = {"CALIBKIT_CELL": str(cell.path), "CALIBKIT_SMOKE": "1", "CALIBKIT_AUTO_ACCEPT": "0",
+           "PYTHONPATH": str(repo_root)}  # the kernel imports this checkout's calibkit
 
     with LabServer(root, tmp_path / "lab", env) as lab, sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(chromium), headless=True,

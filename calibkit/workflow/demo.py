@@ -107,6 +107,11 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
     run_dir = Path(cwd) if cwd is not None else path.parent
     kernel_env = dict(os.environ)
     kernel_env.update({k: str(v) for k, v in (env or {}).items()})
+    # the kernel imports the same calibkit as this process (a checkout run from elsewhere,
+    # another copy installed in the environment)
+    here = str(Path(__file__).resolve().parents[2])
+    paths = [p for p in kernel_env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    kernel_env["PYTHONPATH"] = os.pathsep.join([here] + [p for p in paths if p != here])
     # Headless: no GUI backend; the kernel's inline backend is unaffected.
     kernel_env.setdefault("MPLBACKEND", "Agg")
     config = None
