@@ -36,7 +36,8 @@ LEVELS = ("frames", "offsets", "full")
 
 
 def compare(model, train, test, folds=5, title=""):
-    """Fit every level on ``train``, evaluate on ``test``; print the table and the choice."""
+    """Fit every level on ``train``, evaluate on ``test``; print the table and the choice,
+    without and with the tolerance priors (:mod:`calibkit.identify.priors`, defaults)."""
     rows, cv, warnings = {}, {}, []
     for lv in LEVELS:
         t0 = time.perf_counter()
@@ -46,14 +47,18 @@ def compare(model, train, test, folds=5, title=""):
                         train=res.train["rms_mm"], cv=cv[lv]["rms_mm"],
                         test=rep["sets"]["workspace"]["rms_mm"], s=time.perf_counter() - t0)
         warnings += [w for w in rep["warnings"] if w not in warnings]
+        res_p, rep_p = identify_and_evaluate(model, train, {"workspace": test}, level=lv,
+                                             priors="default")
+        rows[lv]["test_prior"] = rep_p["sets"]["workspace"]["rms_mm"]
+        rows[lv]["train_prior"] = res_p.train["rms_mm"]
     choice = choose_level(LEVELS, cv, holdout={lv: r["test"] for lv, r in rows.items()})
     cv_only = choose_level(LEVELS, cv)
     print(f"\n{title}: train {train.n_poses} poses, test {test.n_poses} (RMS mm)")
     print(f"  {'level':<9}{'params':>7}{'cond':>10}{'train':>9}{'cv':>9}{'hold-out':>10}"
-          f"{'s':>7}")
+          f"{'s':>7}{'priors: train':>15}{'hold-out':>10}")
     for lv, r in rows.items():
         print(f"  {lv:<9}{r['p']:>7d}{r['cond']:>10.0f}{r['train']:>9.3f}{r['cv']:>9.3f}"
-              f"{r['test']:>10.3f}{r['s']:>7.1f}")
+              f"{r['test']:>10.3f}{r['s']:>7.1f}{r['train_prior']:>15.3f}{r['test_prior']:>10.3f}")
     ch = choice["chosen"]
     print(f"  calibkit's choice: {ch} {rows[ch]['test']:.3f} mm on hold-out | unguarded full "
           f"{rows['full']['test']:.3f} mm | nominal (frames-only) {rows['frames']['test']:.3f} mm"
@@ -67,6 +72,9 @@ def compare(model, train, test, folds=5, title=""):
         print("    warning:", w)
     ok = rows[ch]["test"] <= rows["frames"]["test"] and bool(extra)
     print(f"  goal (chosen ≤ nominal on hold-out, warning raised): {'met' if ok else 'NOT met'}")
+    worse = [lv for lv in LEVELS[1:] if rows[lv]["test_prior"] > rows["frames"]["test"]]
+    print(f"  with the default tolerance priors, every calibrated level ≤ nominal on hold-out: "
+          f"{'met' if not worse else 'NOT met (' + ', '.join(worse) + ')'}")
     return rows, choice
 
 

@@ -32,6 +32,10 @@ from calibkit.kinematics import load_model
 
 JOINTS = ["torso_lift_joint"] + [f"arm_{i}_joint" for i in range(1, 8)]
 PUBLISHED = {"frames": (3.37, 4.87), "offsets": (2.88, 4.23), "full": (1.68, 3.22)}
+#: FIGAROH 1.0.2 on this data, recorded on this machine (benchmarks/README.md): params, train
+#: RMS, validation RMS mm, solve() s. Used only when FIGAROH is not installed, and then labelled.
+RECORDED = {"frames": (9, 3.368, 4.875, 0.07), "offsets": (14, 2.876, 4.229, 0.22),
+            "full": (30, 1.677, 3.219, 0.45)}
 
 
 def _data_dir(arg):
@@ -66,12 +70,11 @@ def main(argv=None) -> None:
     _, tr4 = read_measurements(train_csv, joint_names=JOINTS)
     _, va4 = read_measurements(val_csv, joint_names=JOINTS)
     tr1, va1 = tr4.with_points([0]), va4.with_points([0])
-    try:
-        sys.path.insert(0, str(Path(__file__).parent))
-        from figaroh_baseline import run_figaroh
-        have_figaroh = True
-    except ImportError:
-        have_figaroh = False
+    import importlib.util
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from figaroh_baseline import run_figaroh
+    have_figaroh = importlib.util.find_spec("figaroh") is not None
 
     print("TIAGo, train 2021-11-30 (37 postures), validate 2021-11-26 (62), point 1, RMS mm")
     head = (f"{'level':<9}{'params':>12}{'train':>16}{'validation':>18}{'solve ms':>20}"
@@ -84,9 +87,12 @@ def main(argv=None) -> None:
             with threadpool_limits(limits=1, user_api="blas"):  # same BLAS setting as calibkit
                 fig = run_figaroh(level, train_csv, val_csv, urdf, repeats=3)
             fp, ft, fv, fs = fig["n_params"], fig["train_rms_mm"], fig["val_rms_mm"], fig["solve_seconds"]
+            if level == "full":
+                fig_val_full = fv
             ratio = f"{fs / t_ck:>9.1f}x"
-        else:
-            fp, ft, fv, fs, ratio = 0, float("nan"), float("nan"), float("nan"), "       n/a"
+        else:  # the figures recorded with FIGAROH 1.0.2 on this machine (README), labelled
+            fp, ft, fv, fs = RECORDED[level]
+            ratio = f"{fs / t_ck:>8.1f}x*"
         print(f"{level:<9}{len(res.estimated):>6d} /{fp:>3d}{res.train['rms_mm']:>9.3f} /{ft:>6.3f}"
               f"{ev['rms_mm']:>11.3f} /{fv:>6.3f}{t_ck * 1e3:>11.1f} /{fs * 1e3:>7.1f}{ratio}"
               f"{PUBLISHED[level][1]:>15.2f}")
@@ -123,11 +129,33 @@ def main(argv=None) -> None:
                 fig = run_figaroh(level, val_csv, train_csv, urdf)
             fv, fp = fig["val_rms_mm"], fig["n_params"]
         else:
-            fv, fp = float("nan"), 0
+            fv, fp = float("nan"), 0  # not recorded for this direction
         print(f"{level:<9}{res.evaluate(tr1)['rms_mm']:>10.3f}{len(res.estimated):>8d}{fv:>10.3f}"
               f"{fp:>8d}{res_all.evaluate(tr1)['rms_mm']:>12.3f} ({len(res_all.estimated)})")
+    fig_full = fig_val_full if have_figaroh else RECORDED["full"][2]
+    print("\ntolerance priors (MAP, calibkit.identify.priors defaults: ±1 mm lengths, ±0.1° "
+          "angles, ±0.5° joint zeros), level full, train 11-30, validate 11-26, point-1 "
+          "validation RMS mm and its ratio to FIGAROH full "
+          f"({fig_full:.3f} mm{'' if have_figaroh else ', recorded'}):")
+    print(f"{'points':<8}{'priors':<18}{'params':>7}{'train':>9}{'val p1':>9}{'val all':>9}"
+          f"{'/ FIGAROH':>11}{'median data share':>19}")
+    for pts, (tr, va) in (("1", (tr1, va1)), ("all", (tr4, va4))):
+        for label, pr in (("off", None), ("default", "default"),
+                          ("default x3", {"length_mm": 3.0, "angle_deg": 0.3,
+                                          "joint_zero_deg": 1.5}),
+                          ("default x10", {"length_mm": 10.0, "angle_deg": 1.0,
+                                           "joint_zero_deg": 5.0})):
+            res = identify(model, tr, "full", priors=pr)
+            ev = res.evaluate(va)
+            sh = sorted(res.data_share.values())
+            print(f"{pts:<8}{label:<18}{len(res.estimated):>7d}{res.train['rms_mm']:>9.3f}"
+                  f"{ev['rms_mm']:>9.3f}{ev.get('rms_mm_all_points', ev['rms_mm']):>9.3f}"
+                  f"{ev['rms_mm'] / fig_full:>10.2f}x"
+                  + (f"{sh[len(sh) // 2]:>19.2f}" if sh else f"{'—':>19}"))
     if not have_figaroh:
-        print("\n(FIGAROH not installed: pip install -r benchmarks/requirements.txt)")
+        print("\n(FIGAROH not installed: pip install -r benchmarks/requirements.txt; FIGAROH "
+              "columns are the figures recorded on this machine, benchmarks/README.md; * speed-up "
+              "against the recorded solve() time)")
 
 
 if __name__ == "__main__":

@@ -348,6 +348,12 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weighting", choices=("auto", "instrument", "uniform"), default="auto",
                    help="residual weights: the instrument's stated σ combined with the model's "
                         "residual level (auto, default), the stated σ alone, or equal")
+    p.add_argument("--priors", default="off", metavar="off|default|FILE",
+                   help="tolerance priors (MAP identification): each parameter held near its "
+                        "nominal by a Gaussian prior; default = ±1 mm lengths, ±0.1° angles, "
+                        "±0.5° joint zeros; FILE = YAML {length_mm, angle_deg, joint_zero_deg, "
+                        "joint_zero_mm, parameters: {name: value}}; off (default) = plain "
+                        "least squares")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
 
 
@@ -366,6 +372,7 @@ def _xyz_mm(text: str):
 def _identify(args: argparse.Namespace) -> int:
     from calibkit.cell import atomic_write_json, to_jsonable
     from calibkit.identify import format_summary, format_table, identify_and_evaluate
+    from calibkit.identify.priors import resolve_priors
     from calibkit.io import read_measurements
     from calibkit.kinematics import load_model
 
@@ -378,6 +385,7 @@ def _identify(args: argparse.Namespace) -> int:
     if not (args.payload_kg >= 0 and args.payload_kg < 1e4):  # also refuses nan
         raise CalibkitError(f"--payload-kg {args.payload_kg} is not a payload mass.",
                             where="command line, --payload-kg", fix="Give the payload in kg, 0 or more (0 = none).")
+    priors = resolve_priors(args.priors, where="command line, --priors")
     model = load_model(args.model, base_frame=args.base_frame, tool_frame=args.tool_frame,
                        joints=joints)
 
@@ -400,7 +408,7 @@ def _identify(args: argparse.Namespace) -> int:
                                           reregister_eval=args.reregister_eval,
                                           eval_points=eval_points, payload_kg=args.payload_kg, robust=args.robust,
                                           select=None if args.select == "none" else args.select,
-                                          weighting=args.weighting)
+                                          weighting=args.weighting, priors=priors)
         report["model"] = {"source": str(args.model), "joints": model.joint_names}
         reports[level] = report
         print(format_table(report))

@@ -21,6 +21,7 @@ from calibkit.collect import collected_sets
 from calibkit.identify import LEVELS, cross_validate, identify_and_evaluate, not_selected
 from calibkit.identify.choice import choose_level, describe_choice
 from calibkit.identify.compliance import gravity_model
+from calibkit.identify.priors import resolve_priors
 
 STEP = "04_identify"
 MODEL_URDF = "calibrated.urdf"
@@ -29,7 +30,7 @@ MODEL_CORRECTIONS = "calibrated_corrections.yaml"  # the URDF write-back, for a 
 
 
 def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None = None,
-        folds: int = 5) -> dict:
+        folds: int = 5, priors=None) -> dict:
     """Identify every level on the collected training set and evaluate it on the hold-out set.
 
     Parameters
@@ -45,6 +46,9 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
         (:mod:`calibkit.identify.compliance`).
     folds : int
         Cross-validation folds for the choice.
+    priors : "off", "default", dict or path, optional
+        Tolerance priors (MAP identification, :mod:`calibkit.identify.priors`); default: the
+        cell's ``identify: {priors: ...}`` in cell.yaml, else none.
 
     Returns
     -------
@@ -61,17 +65,20 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
         payload_kg = float(declared.get("payload_kg", tool.get("mass_kg") or 0.0))
     payload_com = tuple(declared.get("payload_com", [v * 1e-3 for v in tool.get("com_mm")]
                                      if tool.get("com_mm") else (0.0, 0.0, 0.0)))
+    if priors is None:
+        priors = (cell.config.get("identify") or {}).get("priors")
+    priors = resolve_priors(priors, where=f"{cell.path / 'cell.yaml'}: identify: priors")
     sets = collected_sets(cell, model)
     train, val = sets["train"], sets.get("validation")
     evals = {"validation": val} if val is not None else {}
     results, reports, cv, rows = {}, {}, {}, []
     for lv in levels:
         res, rep = identify_and_evaluate(model, train, evals, level=lv, payload_kg=payload_kg,
-                                         payload_com=payload_com)
+                                         payload_com=payload_com, priors=priors)
         results[lv], reports[lv] = res, rep
         if train.n_poses >= 4 * folds:
             cv[lv] = cross_validate(model, train, lv, k=folds, payload_kg=payload_kg,
-                                    payload_com=payload_com)
+                                    payload_com=payload_com, priors=priors)
         v = rep["sets"].get("validation", {})
         rows.append({"level": lv, "params": len(res.estimated),
                      "removed": len(res.removed), "condition": res.condition_number,
@@ -88,7 +95,7 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
     table["not_chosen_because"] = [choice["excluded"].get(lv, "") for lv in table.index]
     return {"results": results, "reports": reports, "table": table,
             "chosen": level or choice["chosen"], "choice": choice, "cv": cv,
-            "sets": sets, "payload_kg": payload_kg}
+            "sets": sets, "payload_kg": payload_kg, "priors": priors}
 
 
 def choice_text(run_out: dict) -> str:
@@ -155,10 +162,13 @@ def write(cell, run_out: dict) -> Path:
         "choice": {k: v for k, v in (run_out.get("choice") or {}).items()},
         "validity_region": res.validity,
         "gravity_model": gravity_model(res.nominal) if res.compliance is not None else None,
+        "priors": run_out.get("priors"), "prior_std": rep.get("prior_std", {}),
+        "data_share": rep.get("data_share", {}),
     }
     return cell.write_result(STEP, summary, data=data,
                              arrays={"residuals_m": res.residuals}, exports=exports,
-                             parameters={"level": lv, "payload_kg": run_out["payload_kg"]})
+                             parameters={"level": lv, "payload_kg": run_out["payload_kg"],
+                                         "priors": run_out.get("priors")})
 
 
 def calibration(cell):
@@ -232,25 +242,35 @@ def selection_figure(res):
 
 
 def parameter_table(res) -> pd.DataFrame:
-    """Identified model parameters: nominal, identified, change (mm / mrad) and σ."""
+    """Identified model parameters: nominal, identified, change (mm / mrad) and σ; with
+    tolerance priors also the prior σ and the data share (1 − σ²_post/σ²_prior: 1 = from the
+    poses, 0 = the prior alone)."""
     nominal = res.nominal.params_dict()
     rows = []
+    priors = getattr(res, "prior_std", None) or {}
+    shares = getattr(res, "data_share", None) or {}
     for name in res.estimated:
         if name not in nominal:
             continue
         angle = name.rsplit(".", 1)[1] in ("alpha", "beta", "theta")
         scale, unit = (1e3, "mrad") if angle else (1e3, "mm")
-        rows.append({"parameter": name, "nominal": nominal[name], "identified": res.values[name],
-                     "change": (res.values[name] - nominal[name]) * scale,
-                     "std": res.std[name] * scale, "unit": unit})
+        row = {"parameter": name, "nominal": nominal[name], "identified": res.values[name],
+               "change": (res.values[name] - nominal[name]) * scale,
+               "std": res.std[name] * scale, "unit": unit}
+        if priors:
+            row["prior_std"] = priors.get(name, np.nan) * scale
+            row["data_share"] = shares.get(name, np.nan)
+        rows.append(row)
     if res.compliance is not None:
         for j, c in zip(res.model.joint_names, res.compliance):
             rows.append({"parameter": f"{j}.compliance", "nominal": 0.0, "identified": c,
                          "change": c * 1e6, "std": res.std.get(f"{j}.compliance", np.nan) * 1e6,
                          "unit": "µrad/(N·m)"})
     # frames-only (the nominal model): no model parameter changed, an empty table
-    return pd.DataFrame(rows, columns=["parameter", "nominal", "identified", "change", "std",
-                                       "unit"]).set_index("parameter")
+    cols = ["parameter", "nominal", "identified", "change", "std", "unit"]
+    if priors:
+        cols += ["prior_std", "data_share"]
+    return pd.DataFrame(rows, columns=cols).set_index("parameter")
 
 
 def _validation_errors(run_out, level):

@@ -12,6 +12,7 @@ from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_data
 from calibkit.identify.levels import _model_unknowns
 from calibkit.identify.plausibility import check_plausible
+from calibkit.identify.priors import from_prior_std, resolve_priors
 from calibkit.identify.problem import _Problem
 from calibkit.identify.result import IdentificationResult
 from calibkit.kinematics import KinematicModel
@@ -23,7 +24,7 @@ from calibkit.threads import small_problem
 def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
              robust: str | None = None, rtol: float = 1e-6, max_nfev: int = 200,
              payload_kg: float = 0.0, payload_com=(0.0, 0.0, 0.0), compliance=None, outlier_sigma: float = 4.0,
-             prior_std=None, weighting: str = "auto", orientation: bool | None = None,
+             prior_std=None, priors=None, weighting: str = "auto", orientation: bool | None = None,
              instrument2base=None, params=None, select: str | None = "auto",
              check: bool = True, _nominal_for_gravity=None) -> IdentificationResult:
     """Identify a calibrated kinematic model from measured static poses.
@@ -58,11 +59,17 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         ``auto`` (default): the stated σ combined with the model's own residual level σ0
         (estimated from the fit, variance-component style), so that unmodelled errors larger
         than the instrument noise do not make the fit trust some points blindly.
-    prior_std : dict, optional
-        A prior on the model parameters' deviation from nominal (maximum a posteriori):
-        ``{"length": m, "angle": rad}``, e.g. ``{"length": 1e-3, "angle": 1e-3}`` for a
-        machined arm. Stabilises small data sets (few poses for many parameters); None = plain
+    priors : None, "off", "default", dict or path, optional
+        Tolerance priors (maximum a posteriori): each model parameter gets a Gaussian prior
+        around its nominal value, σ from manufacturing tolerances
+        (:data:`calibkit.identify.priors.DEFAULT_PRIORS`: ±1 mm lengths, ±0.1° angles, ±0.5°
+        joint zeros), as extra residual rows. What the poses do not excite stays at the
+        nominal; ``result.data_share`` says per parameter how much came from the data. See
+        :func:`calibkit.identify.priors.resolve_priors` for the forms. None / "off": plain
         least squares.
+    prior_std : dict, optional
+        The older form of ``priors``: ``{"length": m, "angle": rad}`` (joint zeros take the
+        angle).
     instrument2base : (4, 4) array, optional
         Starting instrument frame (default: Kabsch on the nominal model's flange positions).
     params : sequence of str, optional
@@ -93,6 +100,9 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         raise DataError(f"The declared payload {payload_kg} kg is not a mass.",
                         where="payload_kg", fix="Give the payload in kg, 0 or more.")
     nominal = _nominal_for_gravity or model
+    if prior_std is not None and priors is not None:
+        raise CalibkitError("Both priors and prior_std given.", fix="Give priors only.")
+    tol = from_prior_std(prior_std) if prior_std is not None else resolve_priors(priors)
     moved = np.ptp(ms.q, axis=0)
     warnings = [f"joint {j.name} never moved (range {mv:.2e}): its parameters are unobservable "
                 "and are removed" for j, mv in zip(model.joints, moved) if mv < 1e-4]
@@ -112,7 +122,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     if select == "auto":  # PRESS where poses are few for the candidates (it then matters);
         # a prior already tames small data sets, and PRESS's linear path ignores it
         n_candidates = len(pb.names) - int(pb.frames_mask.sum())
-        select = "press" if (prior_std is None and ms.n_poses < 20 * max(n_candidates, 1)) \
+        select = "press" if (tol is None and ms.n_poses < 20 * max(n_candidates, 1)) \
             else None
     if select not in (None, "press"):
         raise CalibkitError(f"Unknown parameter selection {select!r}.",
@@ -120,7 +130,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     # observability at the start point: what these poses cannot tell apart is removed
     keep, removed, J0 = pb.identifiable(rtol)
     removed = {**never, **removed}
-    pb.set_prior(prior_std)
+    pb.set_prior(tol)
     selection = []
     if select == "press" and (keep & ~pb.frames_mask).any():
         keep, x, nfev, status, at_sol, selection = pb.select_press(keep, J0, removed, robust,
@@ -136,7 +146,7 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     result = pb.result(x, keep, at_sol, level=level, nominal=nominal, removed=removed,
                        outlier_sigma=outlier_sigma, payload_kg=payload_kg,
                        payload_com=payload_com, nfev=nfev, status=status, warnings=warnings,
-                       selection=selection)
+                       selection=selection, priors=tol)
     check_plausible(model, ms, result, check)
     result.solve_seconds = time.perf_counter() - t_start
     return result

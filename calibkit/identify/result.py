@@ -13,6 +13,7 @@ from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_joint_names
 from calibkit.identify.choice import validity_region
 from calibkit.identify.compliance import gravity_torques
+from calibkit.identify.priors import data_share
 from calibkit.identify.stats import orientation_error_stats, position_error_stats
 from calibkit.kinematics import KinematicModel, delta_transform
 from calibkit.measurements import MeasurementSet
@@ -50,6 +51,9 @@ class IdentificationResult:
     warnings: list = field(default_factory=list)
     selection: list = field(default_factory=list)  # (name, PRESS) forward path when select="press"
     validity: dict = field(default_factory=dict)  # joint -> [min, max] of the training poses
+    priors: dict | None = None  # the tolerance priors used (drawing units), None = none
+    prior_std: dict = field(default_factory=dict)  # name -> prior σ (m, rad) of each estimated
+    data_share: dict = field(default_factory=dict)  # name -> 1 − σ²_post/σ²_prior (prior'd only)
 
     def predict_points(self, q: np.ndarray, points=None) -> np.ndarray:
         """Predicted target points in the instrument frame, (N, K, 3) m, with compliance.
@@ -141,6 +145,9 @@ class IdentificationResult:
             "warnings": list(self.warnings),
             "selection": [[nm, float(v)] for nm, v in self.selection],
             "validity_region": dict(self.validity),
+            "priors": self.priors,
+            "prior_std": {k: float(v) for k, v in self.prior_std.items()},
+            "data_share": {k: float(v) for k, v in self.data_share.items()},
         }
 
 
@@ -148,7 +155,7 @@ class _ResultStage:
     """The last stage of :class:`~calibkit.identify.problem._Problem` (a mixin)."""
 
     def result(self, x, keep, at_sol, *, level, nominal, removed, outlier_sigma, payload_kg,
-               payload_com, nfev, status, warnings, selection):
+               payload_com, nfev, status, warnings, selection, priors=None):
         """Covariance, conditioning, outliers and training statistics at the solution x."""
         n, K, n_pos, model = self.n, self.K, self.n_pos, self.model
         names, w = self.names, self.w
@@ -156,6 +163,13 @@ class _ResultStage:
         has_prior = bool(np.any(prior_w))
         e, J = at_sol if at_sol is not None else self.residuals(x)
         Jk = J[:, keep]
+        est_names = [nm for nm, k in zip(names, keep) if k]
+        shares, prior_sd = {}, {}
+        if has_prior:  # how much of each estimate came from the data, how much from the prior
+            share = data_share(Jk, prior_w)[1]
+            for nm, pw, sh in zip(est_names, prior_w, share):
+                if pw > 0:
+                    shares[nm], prior_sd[nm] = float(sh), float(1.0 / pw)
         if has_prior:  # covariance and conditioning of the MAP problem
             Jk = np.vstack([Jk, np.diag(prior_w)])
             e_cov = np.concatenate([e, prior_w * (x[keep] - x_nom)])
@@ -163,7 +177,6 @@ class _ResultStage:
             e_cov = e
         s = np.linalg.svd(observability.scale_columns(Jk)[0], compute_uv=False)
         cov, sigma2 = observability.covariance(Jk, e_cov)
-        est_names = [nm for nm, k in zip(names, keep) if k]
         sd = np.sqrt(np.clip(np.diag(cov), 0, None))
         p, c, delta, t, dt = self.unpack(x)
         inst = self.T0 @ delta_transform(delta)
@@ -188,7 +201,8 @@ class _ResultStage:
             if self.use_rot else None,
             iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
             train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
-            selection=selection, validity=validity_region(self.ms.q, model.joint_names))
+            selection=selection, validity=validity_region(self.ms.q, model.joint_names),
+            priors=priors, prior_std=prior_sd, data_share=shares)
         # the result's model already holds p; keep the compliance for predictions
         result.train = position_error_stats(res_m[:, 0])
         if K > 1:

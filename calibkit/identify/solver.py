@@ -7,6 +7,7 @@ import numpy as np
 import scipy.optimize
 
 from calibkit.errors import CalibkitError
+from calibkit.identify.priors import prior_sigmas
 
 
 class _Solver:
@@ -22,12 +23,14 @@ class _Solver:
         self.frozen = None
         self.x0 = _embed(xf, x0, m)
 
-    def set_prior(self, prior_std):
-        """Prior weights 1/σ of the model parameters (MAP), 0 elsewhere."""
-        if prior_std is not None:
-            for k, nm in enumerate(self.model_names):
-                kind = "angle" if nm.rsplit(".", 1)[1] in ("alpha", "beta", "theta") else "length"
-                self.prior_full[k] = 1.0 / prior_std[kind]
+    def set_prior(self, priors):
+        """Prior weights 1/σ of the model parameters (MAP), 0 elsewhere.
+
+        ``priors``: the tolerances of :func:`calibkit.identify.priors.resolve_priors`, or None.
+        """
+        if priors is not None:
+            sig = prior_sigmas(self.model, self.model_names, priors)
+            self.prior_full[:len(self.model_names)] = 1.0 / sig
 
     def solve(self, mask, x_start, robust, max_nfev):
         """LM on the unknowns in ``mask`` (the others at x0) → x, nfev, status, (e, J) at x."""

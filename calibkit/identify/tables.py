@@ -24,6 +24,15 @@ def format_table(report: dict) -> str:
             lines.append(f"{'':<44}{'all points':<12}{'':>5}"
                          f"{nom.get('rms_mm_all_points', float('nan')):>13.3f}"
                          f"{s['rms_mm_all_points']:>9.3f}")
+    shares = report.get("data_share") or {}
+    if shares:
+        v = sorted(shares.values())
+        mostly_prior = [nm for nm, sh in shares.items() if sh < 0.5]
+        lines.append(f"tolerance priors: data share (1 − σ²_post/σ²_prior) median "
+                     f"{v[len(v) // 2]:.2f}, min {v[0]:.2f}; {len(mostly_prior)} of {len(v)} "
+                     "parameters mostly from the prior (share < 0.5)"
+                     + (": " + ", ".join(mostly_prior[:8]) + (" …" if len(mostly_prior) > 8
+                                                              else "") if mostly_prior else ""))
     for w in report.get("warnings", []):
         lines.append(f"warning: {w}")
     out = report.get("outliers") or []
