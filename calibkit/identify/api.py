@@ -139,10 +139,19 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         x, nfev, status, at_sol = pb.solve(keep, pb.x0, robust, max_nfev)
     # σ0 again, at the solution: what the fitted model leaves unexplained. The start's σ0 holds
     # the nominal model's errors; where the fit explains them (down to the instrument noise)
-    # the weights go back to the instrument's, and the fit is redone once from here
-    if auto_w and pb.reweight_at(x, keep, at_sol, warnings):
+    # the weights go back to the instrument's, and the fit is redone once from here. With
+    # priors, a few rounds: the start's σ0 (the nominal model's error) makes the data look weak
+    # against the prior, so the MAP fit stays near nominal and its σ0 is still inflated; the
+    # weights and the fit are iterated until the weights settle (variance components)
+    for _ in range(6 if tol is not None else 1):
+        round_warnings = []
+        if not (auto_w and pb.reweight_at(x, keep, at_sol, round_warnings)):
+            warnings += round_warnings
+            break
         x, nf, status, at_sol = pb.solve(keep, x, robust, max_nfev)
         nfev += nf
+    else:
+        warnings += round_warnings
     result = pb.result(x, keep, at_sol, level=level, nominal=nominal, removed=removed,
                        outlier_sigma=outlier_sigma, payload_kg=payload_kg,
                        payload_com=payload_com, nfev=nfev, status=status, warnings=warnings,

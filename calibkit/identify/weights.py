@@ -27,12 +27,14 @@ class _Weights:
         n_fit, n_pos = int(keep.sum()), self.n_pos
         r_pos = e_f[:n_pos] / self.w.ravel() * self.w_instr.ravel()  # in instrument weights
         w_new = _combined_weights(r_pos, self.w_instr, self.std, n_fit, warnings)
-        changed = _weights_differ(w_new, self.w)
+        # with a prior, the weights' overall scale sets the balance data : prior, so it matters
+        absolute = bool(np.any(self.prior_full))
+        changed = _weights_differ(w_new, self.w, absolute=absolute)
         if self.use_rot:
             r_rot = e_f[n_pos:] / self.w_rot.ravel() * self.w_rot_instr.ravel()
             w_rot_new = _combined_weights(r_rot, self.w_rot_instr, self.rstd, n_fit, warnings,
                                           "orientation", "mrad")
-            changed = changed or _weights_differ(w_rot_new, self.w_rot)
+            changed = changed or _weights_differ(w_rot_new, self.w_rot, absolute=absolute)
         if changed:
             self.w[:] = w_new
             if self.use_rot:
@@ -77,7 +79,8 @@ def _combined_weights(e, w, std, n_params, warnings, what="position", unit="mm")
     return np.broadcast_to((1.0 / np.sqrt(std ** 2 + s0_2))[..., None], w.shape).copy()
 
 
-def _weights_differ(a, b, rtol: float = 0.1) -> bool:
-    """Do two weightings differ in more than their overall scale (which does not change a fit)?"""
-    ra, rb = a / a.mean(), b / b.mean()
+def _weights_differ(a, b, rtol: float = 0.1, absolute: bool = False) -> bool:
+    """Do two weightings differ in more than their overall scale (which does not change a
+    plain least-squares fit)? ``absolute``: in scale too (it changes a MAP fit)."""
+    ra, rb = (a, b) if absolute else (a / a.mean(), b / b.mean())
     return bool(np.max(np.abs(ra / rb - 1.0)) > rtol)

@@ -1,0 +1,156 @@
+"""Tolerance priors (MAP identification): known answers from a linear problem, the virtual
+cell and the limits (a very tight prior holds the nominal, a very loose one is plain LS)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import calibkit
+from calibkit.errors import CellError
+from calibkit.identify import identify
+from calibkit.identify.priors import (DEFAULT_PRIORS, data_share, param_kind, prior_sigmas,
+                                      resolve_priors)
+from calibkit.sim import SimConfig, VirtualCell
+
+
+@pytest.fixture(scope="module")
+def ur10e():
+    return calibkit.load_model("ur10e")
+
+
+@pytest.fixture(scope="module")
+def few_poses(ur10e):
+    """6 training poses (18 residuals for 31 unknowns at ``full``), 150 hold-out poses."""
+    cell = VirtualCell(ur10e, seed=5, config=SimConfig().with_(compliance=False))
+    cell.warm_up()
+    tr = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(6)))
+    va = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(150)))
+    t2b = cell.last_truth["target2base"][va.pose_ids]
+    b2t = np.linalg.inv(cell.tracker.tracker2base)
+    truth = t2b[:, :3, 3] @ b2t[:3, :3].T + b2t[:3, 3]  # noise-free hold-out points
+    return tr, va, truth
+
+
+def test_data_share_known_answer():
+    """One unknown, J = [a], prior σ: σ²_post/σ²_prior = λ/(a²+λ); a free unknown has none."""
+    a, sig = 3.0, 0.5
+    ratio, share = data_share(np.array([[a, 0.0], [0.0, 2.0]]), np.array([1 / sig, 0.0]))
+    lam = 1 / sig ** 2
+    assert ratio[0] == pytest.approx(lam / (a ** 2 + lam)) and share[0] == pytest.approx(
+        a ** 2 / (a ** 2 + lam))
+    assert np.isnan(ratio[1]) and np.isnan(share[1])
+    # a column the data do not see at all: everything from the prior
+    assert data_share(np.zeros((4, 1)), np.array([2.0]))[1][0] == pytest.approx(0.0)
+
+
+def test_prior_sigmas_by_kind_and_override(ur10e):
+    """Lengths 1 mm, twists 0.1°, revolute zeros 0.5°, one parameter overridden (its unit)."""
+    pri = resolve_priors({"parameters": {"elbow_joint.theta": 2.0}})
+    names = ["shoulder_lift_joint.a", "shoulder_lift_joint.alpha", "wrist_1_joint.theta",
+             "elbow_joint.theta", "base.rz"]
+    sig = prior_sigmas(ur10e, names, pri)
+    assert sig == pytest.approx([1e-3, math.radians(0.1), math.radians(0.5), math.radians(2.0),
+                                 math.radians(0.1)])
+    assert param_kind(ur10e, "wrist_1_joint.theta") == "joint_zero"
+    assert param_kind(ur10e, "wrist_1_joint.d") == "length"
+    with pytest.raises(CellError, match="unknown parameters"):
+        prior_sigmas(ur10e, names, resolve_priors({"parameters": {"nope.a": 1.0}}))
+
+
+def test_resolve_priors_forms_and_errors(tmp_path):
+    assert resolve_priors(None) is None and resolve_priors("off") is None
+    assert resolve_priors(False) is None  # YAML's `off`
+    assert resolve_priors("default") == dict(DEFAULT_PRIORS, parameters={})
+    assert resolve_priors({"angle_deg": 0.2})["angle_deg"] == 0.2
+    f = tmp_path / "p.yaml"
+    f.write_text("length_mm: 0.5\njoint_zero_deg: 1.0\n")
+    assert resolve_priors(str(f))["length_mm"] == 0.5
+    cell_yaml = tmp_path / "cell.yaml"  # a cell.yaml's identify: priors section
+    cell_yaml.write_text("identify:\n  priors: {angle_deg: 0.05}\n")
+    assert resolve_priors(cell_yaml)["angle_deg"] == 0.05
+    for bad, msg in (({"length_mm": -1}, "positive"), ({"lenght_mm": 1}, "Unknown prior keys"),
+                     ({"angle_deg": "x"}, "positive"), (tmp_path / "missing.yaml", "not exist"),
+                     (3.0, "neither")):
+        with pytest.raises(CellError, match=msg):
+            resolve_priors(bad)
+
+
+def test_priors_keep_a_small_data_set_at_least_as_good_as_nominal(ur10e, few_poses):
+    """6 poses for 31 unknowns: plain least squares (every identifiable parameter) is worse
+    than the nominal model on the hold-out poses, against the noise-free truth; with the
+    tolerance priors it is better than nominal. Every model parameter reports a data share in
+    [0, 1], and the poorly excited ones lean on the prior."""
+    tr, va, truth = few_poses
+
+    def err(res):
+        return 1e3 * np.sqrt(np.mean(np.sum((res.predict_points(va.q)[:, 0] - truth)
+                                             ** 2, axis=1)))
+
+    nominal = err(identify(ur10e, tr, "frames", check=False))
+    plain = err(identify(ur10e, tr, "full", select=None, check=False))
+    res = identify(ur10e, tr, "full", priors="default", check=False)
+    with_p = err(res)
+    print(f"\nhold-out vs truth, mm: nominal {nominal:.3f}, full LS {plain:.3f}, "
+          f"full MAP {with_p:.3f}")
+    assert with_p < nominal < plain
+    model_est = [nm for nm in res.estimated if not nm.startswith(("instrument.", "target"))]
+    assert set(res.data_share) == set(model_est) and set(res.prior_std) == set(model_est)
+    shares = np.array(list(res.data_share.values()))
+    assert np.all((shares >= 0) & (shares <= 1)) and shares.min() < 0.5 < shares.max()
+    from calibkit.identify_step import parameter_table
+
+    t = parameter_table(res)
+    assert {"prior_std", "data_share"} <= set(t.columns)
+    assert np.allclose(t.loc[model_est, "prior_std"], 1e3 * prior_sigmas(
+        ur10e, model_est, resolve_priors("default")))  # mm and mrad
+    assert np.allclose(t.loc[model_est, "data_share"], [res.data_share[nm] for nm in model_est])
+
+
+def test_tight_prior_holds_nominal_loose_prior_is_least_squares(ur10e, few_poses):
+    """σ_prior → 0: the parameters stay at nominal (data share → 0); σ_prior → ∞: the MAP
+    estimate is the least-squares one (data share → 1)."""
+    tr = few_poses[0]
+    nominal = ur10e.params_dict()
+    tight = identify(ur10e, tr, "offsets", check=False, priors={"length_mm": 1e-6, "angle_deg": 1e-7,
+                                                   "joint_zero_deg": 1e-7})
+    moved = max(abs(tight.values[nm] - nominal[nm]) for nm in tight.data_share)
+    assert moved < 1e-8 and max(tight.data_share.values()) < 1e-3
+    loose = identify(ur10e, tr, "offsets", check=False, weighting="instrument", priors={"length_mm": 1e6, "angle_deg": 1e5,
+                                                   "joint_zero_deg": 1e5})
+    ls = identify(ur10e, tr, "offsets", select=None, check=False, weighting="instrument")
+    for nm in loose.data_share:
+        assert loose.values[nm] == pytest.approx(ls.values[nm], abs=1e-7)
+    assert min(loose.data_share.values()) > 0.999
+
+
+def test_cli_priors_option(tmp_path, capsys):
+    """--priors default prints the data share line; a bad FILE is an error with exit code 2."""
+    from pathlib import Path
+
+    from calibkit.cli import main
+
+    sample = Path(__file__).resolve().parent.parent / "sample_data" / "03_collect"
+    fit = sample / "ur10e_seed7_fit.csv"
+    if not fit.exists():
+        pytest.skip("sample data not present")
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--level", "offsets",
+                 "--priors", "default"]) == 0
+    assert "tolerance priors: data share" in capsys.readouterr().out
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--priors",
+                 str(tmp_path / "none.yaml")]) == 2
+    assert "Prior file" in capsys.readouterr().err
+
+
+def test_map_weights_settle_with_variance_components(ur10e):
+    """With "auto" weighting the start's σ0 is the nominal model's error; with a prior the
+    weights are iterated, so a well-determined fit is not pulled to the nominal: on 12 poses
+    the MAP and least-squares hold-out errors agree (data shares ≈ 1)."""
+    cell = VirtualCell(ur10e, seed=5, config=SimConfig().with_(compliance=False))
+    cell.warm_up()
+    tr = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(12)))
+    va = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(100)))
+    ls = identify(ur10e, tr, "full", select=None).evaluate(va)["rms_mm"]
+    res = identify(ur10e, tr, "full", priors="default")
+    assert res.evaluate(va)["rms_mm"] < 1.1 * ls
+    assert np.median(list(res.data_share.values())) > 0.95
