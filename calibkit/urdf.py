@@ -63,6 +63,8 @@ class PinocchioChain:
                              + (f" (urdfdom: {said})" if said else ""), where=where,
                              fix="Check the file is a valid URDF (check_urdf from urdfdom).") from None
         self.where = where
+        # the URDF's text, for what pinocchio's model does not keep (<mimic> couplings)
+        self.urdf_text = text if text.lstrip().startswith("<") else read_urdf_text(text)
         self.data = self.model.createData()
         m = self.model
         frame_names = [f.name for f in m.frames]

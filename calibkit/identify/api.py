@@ -104,8 +104,8 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
         raise CalibkitError("Both priors and prior_std given.", fix="Give priors only.")
     tol = from_prior_std(prior_std) if prior_std is not None else resolve_priors(priors)
     moved = np.ptp(ms.q, axis=0)
-    warnings = [f"joint {j.name} never moved (range {mv:.2e}): its parameters are unobservable "
-                "and are removed" for j, mv in zip(model.joints, moved) if mv < 1e-4]
+    warnings = [f"joint {j} never moved (range {mv:.2e}): its parameters are unobservable "
+                "and are removed" for j, mv in zip(model.joint_names, moved) if mv < 1e-4]
     model_names, never = _model_unknowns(model, level, params, moved)
     # the unknowns, the weights from the stated σ and the closed-form start of the frames
     pb = _Problem(model, ms, level, model_names, nominal, compliance, payload_kg, payload_com,

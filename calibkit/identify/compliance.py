@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from calibkit.errors import ModelError
+
 from calibkit.kinematics import KinematicModel
 from calibkit.kinematics.model import LinkInertial
 
@@ -63,6 +65,11 @@ def gravity_torques(model: KinematicModel, q: np.ndarray, payload_kg: float = 0.
 
     from calibkit.urdf import PinocchioChain
 
+    if getattr(model, "coupling", None):
+        raise ModelError(f"Model {model.name!r} has coupled joints {list(model.coupling)}; the "
+                         "gravity-compliance model does not handle couplings yet.",
+                         where=f"model {model.name}",
+                         fix="Use the levels frames, offsets or full for a coupled chain.")
     key = (float(payload_kg), tuple(np.asarray(payload_com, float)), tuple(gravity))
     cache = model.__dict__.setdefault("_gravity_models", {})  # models are never mutated
     if key not in cache:

@@ -74,7 +74,8 @@ def _model_unknowns(model, level, params, moved):
                                 fix=f"Choose among the level's parameters: {model_names}.")
         model_names = [nm for nm in model_names if nm in set(params)]
     never = {}  # a joint that never moved: its zero offset is certainly unobservable
-    for j, mv in zip(model.joints, moved):
+    by_name = {j.name: j for j in model.joints}  # moved: per independent (measured) joint
+    for j, mv in zip([by_name[nm] for nm in model.joint_names], moved):
         key = f"{j.name}.theta" if j.type == "revolute" else f"{j.name}.d"
         if mv < 1e-4 and key in model_names:
             model_names.remove(key)
@@ -85,4 +86,4 @@ def _model_unknowns(model, level, params, moved):
 
 def _is_prismatic(model, name):
     j = name.rsplit(".", 1)[0]
-    return model.joint_types[model.joint_names.index(j)] == "prismatic"
+    return {jj.name: jj.type for jj in model.joints}[j] == "prismatic"

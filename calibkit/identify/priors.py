@@ -136,8 +136,9 @@ def _positive(v, where) -> float:
 def param_kind(model, name: str) -> str:
     """The tolerance kind of a model parameter: ``length``, ``angle`` or ``joint_zero``."""
     head, _, p = name.rpartition(".")
-    if head in model.joint_names:
-        prismatic = model.joint_types[model.joint_names.index(head)] == "prismatic"
+    types = {j.name: j.type for j in model.joints}  # every chain joint, coupled ones too
+    if head in types:
+        prismatic = types[head] == "prismatic"
         if (p == "theta" and not prismatic) or (p == "d" and prismatic):
             return "joint_zero"
     return "angle" if p in _ANGLES else "length"

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from calibkit import se3
+from calibkit.errors import ModelError
 from calibkit.kinematics.transforms import delta_transform
 
 
@@ -25,11 +26,11 @@ class _Export:
         keeps every origin's roll-pitch-yaw away from gimbal lock, where rpy loses precision.
         """
         full = self._full(params)
-        nj = 5 * self.n_joints
+        nj = 5 * len(self.joints)
         base = self.base_nominal @ delta_transform(full[nj: nj + 6])
         tool = self.tool_nominal @ delta_transform(full[nj + 6: nj + 12])
         origins, spins, prev = [], [], base
-        for i in range(self.n_joints):
+        for i in range(len(self.joints)):
             alpha, a, beta, theta, d = full[5 * i: 5 * i + 5]
             T = prev @ se3.rot_x(alpha) @ se3.trans([a, 0, 0]) @ se3.rot_y(beta) @ se3.rot_z(theta)
             phi = 0.0 if abs(T[2, 0]) <= abs(T[2, 1]) else math.pi / 2
@@ -62,11 +63,21 @@ class _Export:
                     f'<mass value="{float(li.mass)!r}"/><inertia ixx="{I[0]!r}" ixy="{I[1]!r}" '
                     f'ixz="{I[2]!r}" iyy="{I[3]!r}" iyz="{I[4]!r}" izz="{I[5]!r}"/></inertial>')
             lines.append(f'  <link name="{link}">{inertial}</link>')
+            mimic = ""
+            cp = self.coupling.get(j.name)
+            if cp and len(cp["joints"]) == 1:  # URDF mimic: one source joint
+                (src, mult), = cp["joints"].items()
+                mimic = f'<mimic joint="{src}" multiplier="{mult!r}" offset="{cp["offset"]!r}"/>'
+            elif cp:
+                raise ModelError(f"Joint {j.name!r} is coupled to several joints "
+                                 f"{list(cp['joints'])}; URDF's <mimic> takes one.",
+                                 where=f"model {self.name}",
+                                 fix="Export the MDH table (to_mdh), which keeps the coupling.")
             lines.append(
                 f'  <joint name="{j.name}" type="{j.type}"><parent link="{parent}"/>'
                 f'<child link="{link}"/>{_urdf_origin(T)}'
                 f'<axis xyz="0 0 1"/><limit lower="{float(j.lower)!r}" upper="{float(j.upper)!r}" '
-                f'effort="1000" velocity="10"/></joint>')
+                f'effort="1000" velocity="10"/>{mimic}</joint>')
             parent = link
         if abs(tool_origin[2, 0]) > 0.99:  # gimbal lock: go through an intermediate frame
             lines.append('  <link name="tool_mount"/>')
@@ -145,6 +156,9 @@ class _Export:
             else:  # near gimbal lock rpy loses precision: write the matrix
                 out[key]["rotation"] = T[:3, :3].tolist()
         out["hayati"] = m.hayati_joints
+        if m.coupling:  # coupled joints (calibkit.kinematics.coupling), as read back
+            out["coupling"] = {cj: {"joints": dict(v["joints"]), "offset": v["offset"]}
+                               for cj, v in m.coupling.items()}
         return out
 
     def to_mdh(self, path, params=None) -> Path:

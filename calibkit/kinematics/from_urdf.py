@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.kinematics.axes import mdh_from_axes
+from calibkit.kinematics.coupling import urdf_mimic_coupling
 from calibkit.kinematics.model import DEFAULT_PARALLEL_TOL, KinematicModel, LinkInertial
 from calibkit.kinematics.urdf_writeback import remember_urdf
 from calibkit.urdf import PinocchioChain
@@ -24,7 +25,10 @@ def load_urdf(path, base_frame=None, tool_frame=None, joints=None, hayati=None,
         pin_chain.joint_names, pin_chain.types, points, dirs, tool, lo, hi, parallel_tol, hayati)
     inertials = _link_inertials(pin_chain, frames, qp)
     name = pin_chain.model.name or (Path(str(path)).stem if not str(path).lstrip().startswith("<") else "urdf")
-    model = KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path))
+    coupling = urdf_mimic_coupling(pin_chain.urdf_text, pin_chain.joint_names) \
+        if getattr(pin_chain, "urdf_text", None) else {}
+    model = KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path),
+                           coupling=coupling)
     remember_urdf(model, pin_chain)  # to write calibrated values back into this URDF
     return model
 

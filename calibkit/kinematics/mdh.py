@@ -84,7 +84,9 @@ def _load_yaml(path: Path, hayati, parallel_tol) -> KinematicModel:
     base = _frame_entry(doc.get("base"), f"{path}, base")
     tool = _frame_entry(doc.get("tool"), f"{path}, tool")
     li = inertials if any(x is not None for x in inertials) else None
-    return KinematicModel(name, rows, base, tool, li, source=str(path))
+    # linear joint coupling (calibkit.kinematics.coupling): {joint: {joints: {src: c}, offset}}
+    return KinematicModel(name, rows, base, tool, li, source=str(path),
+                          coupling=doc.get("coupling"))
 
 
 def _load_frames_yaml(doc, path, hayati, parallel_tol) -> KinematicModel:

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from calibkit.errors import ModelError
+from calibkit.kinematics.coupling import check_coupling, coupling_map
 from calibkit.kinematics.export import _Export
 from calibkit.kinematics.transforms import _cross, _row_constant, delta_transform
 
@@ -84,9 +85,15 @@ class KinematicModel(_Export):
     """
 
     def __init__(self, name, joints, base_nominal=None, tool_nominal=None,
-                 link_inertials=None, source=None):
+                 link_inertials=None, source=None, coupling=None):
         self.name = str(name)
         self.joints = [copy.copy(j) for j in joints]
+        # coupled joints (URDF mimic, MDH coupling): q_chain = C · q + c0, q the independent
+        # joints (calibkit.kinematics.coupling)
+        self.coupling = check_coupling([j.name for j in self.joints], coupling,
+                                       where=f"model {name}")
+        ind, self._C, self._c0 = coupling_map([j.name for j in self.joints], self.coupling)
+        self._ind_idx = [k for k, j in enumerate(self.joints) if j.name in set(ind)]
         self.base_nominal = np.eye(4) if base_nominal is None else np.array(base_nominal, float)
         self.tool_nominal = np.eye(4) if tool_nominal is None else np.array(tool_nominal, float)
         self.link_inertials = link_inertials
@@ -121,23 +128,35 @@ class KinematicModel(_Export):
     # ------------------------------------------------------------------ basic facts
     @property
     def n_joints(self) -> int:
-        return len(self.joints)
+        """Number of independent joints (the columns of q; all joints without coupling)."""
+        return len(self._ind_idx)
 
     @property
     def joint_names(self) -> list[str]:
+        """The independent joints (those measured), base to tip."""
+        return [self.joints[k].name for k in self._ind_idx]
+
+    @property
+    def chain_joint_names(self) -> list[str]:
+        """Every joint of the chain (independent and coupled), base to tip."""
         return [j.name for j in self.joints]
 
     @property
     def joint_types(self) -> list[str]:
-        return [j.type for j in self.joints]
+        return [self.joints[k].type for k in self._ind_idx]
 
     @property
     def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.joints])
+        return np.array([self.joints[k].lower for k in self._ind_idx])
 
     @property
     def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.joints])
+        return np.array([self.joints[k].upper for k in self._ind_idx])
+
+    def chain_q(self, q) -> np.ndarray:
+        """Independent joint values (N, n) → every chain joint's (N, n_chain): C · q + c0."""
+        q = self._check_q(q)
+        return q if not self.coupling else q @ self._C.T + self._c0
 
     @property
     def hayati_joints(self) -> list[str]:
@@ -188,10 +207,11 @@ class KinematicModel(_Export):
             jj = copy.copy(j)
             jj.alpha, jj.a, jj.beta, jj.theta, jj.d = full[5 * i: 5 * i + 5]
             joints.append(jj)
-        nj = 5 * self.n_joints
+        nj = 5 * len(self.joints)
         base = self.base_nominal @ delta_transform(full[nj: nj + 6])
         tool = self.tool_nominal @ delta_transform(full[nj + 6: nj + 12])
-        out = KinematicModel(self.name, joints, base, tool, self.link_inertials, self.source)
+        out = KinematicModel(self.name, joints, base, tool, self.link_inertials, self.source,
+                             coupling=self.coupling)
         if getattr(self, "urdf_origin", None) is not None:  # the URDF it came from (write-back)
             out.urdf_origin = self.urdf_origin
         return out
@@ -217,9 +237,9 @@ class KinematicModel(_Export):
             Frame 0 (base after its correction), MDH frames 1..n, tool.
         full : (P_full,) parameter vector
         """
-        q = self._check_q(q)
+        q = self.chain_q(q)
         full = self._full(params)
-        N, n = q.shape[0], self.n_joints
+        N, n = q.shape[0], len(self.joints)
         nj = 5 * n
         frames = np.empty((N, n + 2, 4, 4))
         F = np.broadcast_to(self.base_nominal @ delta_transform(full[nj: nj + 6]), (N, 4, 4))
@@ -255,7 +275,7 @@ class KinematicModel(_Export):
         axes, points : (N, P_full, 3) arrays
         is_rotation : (P_full,) bool array
         """
-        N, n = frames.shape[0], self.n_joints
+        N, n = frames.shape[0], len(self.joints)
         nj = 5 * n
         axes = np.empty((N, nj + 12, 3))
         points = np.zeros((N, nj + 12, 3))
@@ -366,10 +386,11 @@ class KinematicModel(_Export):
         return frames[:, -1].copy(), J.reshape(-1, P)
 
     def joint_jacobian(self, q, params=None) -> np.ndarray:
-        """Geometric Jacobian of the tool w.r.t. the joints, (N, 6, n): rows [v; ω] in base."""
+        """Geometric Jacobian of the tool w.r.t. the (independent) joints, (N, 6, n): rows
+        [v; ω] in base. With coupled joints, the chain's Jacobian times the coupling C."""
         frames, full = self._chain(q, params)
         axes, points, _ = self._param_axes(frames, full)
-        n = self.n_joints
+        n = len(self.joints)
         # joint i moves like its row's theta (revolute) or d (prismatic) parameter
         k = 5 * np.arange(n) + np.where(self._revolute, 3, 4)
         ax, pt = axes[:, k], points[:, k]
@@ -378,4 +399,4 @@ class KinematicModel(_Export):
         lin = _cross(ax, p_tool[:, None, :] - pt)
         J[:, :3, :] = np.where(self._revolute[None, :, None], lin, ax).transpose(0, 2, 1)
         J[:, 3:, :] = np.where(self._revolute[None, :, None], ax, 0.0).transpose(0, 2, 1)
-        return J
+        return J @ self._C if self.coupling else J
