@@ -16,7 +16,8 @@
     calibkit identify --model (URDF | MDH file | robot) [--base-frame B] [--tool-frame T]
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
-                      [--reregister-eval] [--eval-point X,Y,Z (mm, tool frame)]
+                      [--reregister-eval] [--eval-point [SET=]X,Y,Z (mm, tool frame)]
+                      [--priors off|default|FILE]
                       [--select auto|press|none]
                       [--weighting auto|instrument|uniform] [--json OUT.json]
                       (--level a,b,c: several levels in one run, with a summary table)
@@ -336,9 +337,11 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                    help="use the first target point only, or every point of the rigid body")
     p.add_argument("--reregister-eval", action="store_true",
                    help="refit the instrument frame and target offsets on each evaluation set")
-    p.add_argument("--eval-point", action="append", type=_xyz_mm, metavar="X,Y,Z",
-                   help="the --eval sets' own target point, known in the tool frame, mm "
-                        "(separate from the training targets; repeat for each measured point)")
+    p.add_argument("--eval-point", action="append", type=_eval_point, metavar="[SET=]X,Y,Z",
+                   help="an --eval set's own target point, known in the tool frame, mm "
+                        "(separate from the training targets; repeat for each measured point); "
+                        "SET= (the eval file's name) gives it to that set only, without it to "
+                        "every --eval set")
     p.add_argument("--payload-kg", type=float, default=0.0, help="declared payload (compliance)")
     p.add_argument("--robust", choices=("huber", "soft_l1"), help="robust loss")
     p.add_argument("--select", choices=("auto", "press", "none"), default="auto",
@@ -355,6 +358,12 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
                         "joint_zero_mm, parameters: {name: value}}; off (default) = plain "
                         "least squares")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
+
+
+def _eval_point(text: str):
+    """``[SET=]X,Y,Z`` (mm) → (set name or None, (3,) m) (argparse type of ``--eval-point``)."""
+    name, _, xyz = text.rpartition("=")
+    return (name.strip() or None), _xyz_mm(xyz)
 
 
 def _xyz_mm(text: str):
@@ -397,11 +406,23 @@ def _identify(args: argparse.Namespace) -> int:
     train = read(args.data)
     evals = {Path(p).name: read(p) for p in args.eval}
     eval_points = None
-    if args.eval_point:  # the eval sets' own point(s): their first len(eval_point) points
-        k = len(args.eval_point)
-        evals = {n: ms.with_points(list(range(k))) if ms.n_points >= k else ms
-                 for n, ms in evals.items()}
-        eval_points = args.eval_point
+    if args.eval_point:  # the eval sets' own point(s): their first len(points) points
+        named = {nm for nm, _ in args.eval_point if nm is not None}
+        unknown = sorted(nm for nm in named if nm not in evals)
+        if unknown:
+            raise CalibkitError(f"--eval-point names {unknown}, which are not --eval sets.",
+                                where="command line, --eval-point",
+                                fix=f"Use SET= with one of {sorted(evals)} (the file name), "
+                                    "or no SET= for every set.")
+        common = [xyz for nm, xyz in args.eval_point if nm is None]
+        eval_points = {}
+        for n in evals:
+            own = [xyz for nm, xyz in args.eval_point if nm == n] or common
+            if own:
+                eval_points[n] = own
+                k = len(own)
+                if evals[n].n_points >= k:
+                    evals[n] = evals[n].with_points(list(range(k)))
     reports = {}
     for level in levels:
         _, report = identify_and_evaluate(model, train, evals, level=level,

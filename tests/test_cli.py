@@ -195,3 +195,35 @@ def test_identify_eval_point_in_mm(tmp_path, capsys):
     assert rep["sets"]["ur10e_seed7_holdout.csv"]["eval_points_m"] == [[0.0, 0.0, 0.15]]
     assert main(["identify", "--model", "ur10e", "--data", str(fit), "--eval-point", "1,2"]) == 2
     assert "is not X,Y,Z in mm" in capsys.readouterr().err
+
+
+def test_identify_eval_point_per_set(tmp_path, capsys):
+    """--eval-point SET=X,Y,Z gives one evaluation set its own known point; the other sets
+    keep the fitted training target. The fitted target itself reproduces the default figure,
+    a point 20 mm away does not; an unknown SET is an error."""
+    import shutil
+
+    fit, hold = SAMPLE / "ur10e_seed7_fit.csv", SAMPLE / "ur10e_seed7_holdout.csv"
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    shutil.copy(hold, a)
+    shutil.copy(hold, b)
+    out = tmp_path / "base.json"
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(a),
+                 "--level", "frames", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    t_mm = [1e3 * rep["params"][f"target1.{c}"] for c in "xyz"]  # the fitted target, mm
+    xyz = ",".join(f"{v:.6f}" for v in t_mm)
+    shifted = ",".join(f"{v + (20 if k == 2 else 0):.6f}" for k, v in enumerate(t_mm))
+    out2 = tmp_path / "per.json"
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(a), str(b),
+                 "--level", "frames", "--eval-point", f"a.csv={xyz}",
+                 "--eval-point", f"b.csv={shifted}", "--json", str(out2)]) == 0
+    sets = json.loads(out2.read_text())["sets"]
+    base = rep["sets"]["a.csv"]["rms_mm"]
+    assert sets["a.csv"]["rms_mm"] == pytest.approx(base, rel=1e-6)
+    assert sets["b.csv"]["rms_mm"] > 10 * base
+    assert sets["b.csv"]["eval_points_m"][0][2] == pytest.approx(t_mm[2] * 1e-3 + 0.02, abs=1e-8)
+    capsys.readouterr()
+    assert main(["identify", "--model", "ur10e", "--data", str(fit), "--eval", str(a),
+                 "--eval-point", f"nope.csv={xyz}"]) == 2
+    assert "not --eval sets" in capsys.readouterr().err
