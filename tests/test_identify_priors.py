@@ -154,3 +154,36 @@ def test_map_weights_settle_with_variance_components(ur10e):
     res = identify(ur10e, tr, "full", priors="default")
     assert res.evaluate(va)["rms_mm"] < 1.1 * ls
     assert np.median(list(res.data_share.values())) > 0.95
+
+
+def test_identify_step_takes_the_priors_from_cell_yaml(tmp_path):
+    """cell.yaml ``identify: {priors: …}`` reaches the Identify step: the result records the
+    tolerances, each parameter's prior σ and data share, and the parameter table shows them."""
+    from pathlib import Path
+
+    import yaml
+
+    from calibkit import collect, identify_step, inputs
+    from calibkit.cell import Cell
+
+    sample = Path(__file__).resolve().parent.parent / "sample_data" / "03_collect"
+    cell = Cell.create(tmp_path / "cell", robot="ur10e")
+    cfg = yaml.safe_load((cell.path / "cell.yaml").read_text())
+    cfg["identify"] = {"priors": {"angle_deg": 0.2}}
+    cfg["tool"] = {**(cfg.get("tool") or {}), "mass_kg": 0.0, "com_mm": [0, 0, 0]}
+    cfg["tolerances"] = {**(cfg.get("tolerances") or {}), "accuracy_goal_mm": 0.2}
+    (cell.path / "cell.yaml").write_text(yaml.safe_dump(cfg))
+    cell = Cell.open(cell.path)
+    inputs.import_file(cell, "collect", sample / "ur10e_seed7_fit.csv", role="train")
+    inputs.import_file(cell, "collect", sample / "ur10e_seed7_holdout.csv", role="validation")
+    collect.write_result(cell, collect.load_sets(cell))
+    out = identify_step.run(cell, levels=("frames", "offsets"), folds=3)
+    assert out["priors"]["angle_deg"] == 0.2 and out["priors"]["joint_zero_deg"] == 0.5
+    res = out["results"]["offsets"]
+    assert res.data_share and all(0 <= v <= 1 for v in res.data_share.values())
+    assert "data_share" in identify_step.parameter_table(res).columns
+    identify_step.write(cell, out)
+    data = cell.read_result("04_identify").data
+    assert data["priors"]["angle_deg"] == 0.2 and set(data["data_share"]) == set(res.data_share)
+    off = identify_step.run(cell, levels=("frames", "offsets"), folds=3, priors="off")
+    assert off["priors"] is None and not off["results"]["offsets"].data_share
