@@ -9,6 +9,10 @@ FIGAROH: ``solve()``), both with one BLAS thread (calibkit sets that itself, see
 ``calibkit.threads``; FIGAROH is run under the same limit so that the ratio compares the
 methods, not the BLAS configuration). Then calibkit with all four hand points (the full 6-D
 pose FIGAROH discards), and with the validation frames re-registered (``--reregister-eval``).
+Last, the tolerance priors (MAP) side by side with plain least squares, at ``full`` and
+``full+compliance``, with point 1 and with all four points. Without FIGAROH installed, its
+columns are the figures recorded with FIGAROH 1.0.2 on this machine (benchmarks/README.md),
+labelled as such.
 
 Run (FIGAROH from ``pip install -r benchmarks/requirements.txt``; without it only calibkit runs)::
 
@@ -133,25 +137,24 @@ def main(argv=None) -> None:
         print(f"{level:<9}{res.evaluate(tr1)['rms_mm']:>10.3f}{len(res.estimated):>8d}{fv:>10.3f}"
               f"{fp:>8d}{res_all.evaluate(tr1)['rms_mm']:>12.3f} ({len(res_all.estimated)})")
     fig_full = fig_val_full if have_figaroh else RECORDED["full"][2]
-    print("\ntolerance priors (MAP, calibkit.identify.priors defaults: ±1 mm lengths, ±0.1° "
-          "angles, ±0.5° joint zeros), level full, train 11-30, validate 11-26, point-1 "
-          "validation RMS mm and its ratio to FIGAROH full "
-          f"({fig_full:.3f} mm{'' if have_figaroh else ', recorded'}):")
-    print(f"{'points':<8}{'priors':<18}{'params':>7}{'train':>9}{'val p1':>9}{'val all':>9}"
-          f"{'/ FIGAROH':>11}{'median data share':>19}")
-    for pts, (tr, va) in (("1", (tr1, va1)), ("all", (tr4, va4))):
-        for label, pr in (("off", None), ("default", "default"),
-                          ("default x3", {"length_mm": 3.0, "angle_deg": 0.3,
-                                          "joint_zero_deg": 1.5}),
-                          ("default x10", {"length_mm": 10.0, "angle_deg": 1.0,
-                                           "joint_zero_deg": 5.0})):
-            res = identify(model, tr, "full", priors=pr)
-            ev = res.evaluate(va)
-            sh = sorted(res.data_share.values())
-            print(f"{pts:<8}{label:<18}{len(res.estimated):>7d}{res.train['rms_mm']:>9.3f}"
-                  f"{ev['rms_mm']:>9.3f}{ev.get('rms_mm_all_points', ev['rms_mm']):>9.3f}"
-                  f"{ev['rms_mm'] / fig_full:>10.2f}x"
-                  + (f"{sh[len(sh) // 2]:>19.2f}" if sh else f"{'—':>19}"))
+    print("\ntolerance priors (MAP, calibkit.identify.priors; default: ±1 mm lengths, ±0.1° "
+          "angles, ±0.5° joint zeros), train 11-30, validate 11-26, point-1 validation RMS mm "
+          f"and its ratio to FIGAROH full ({fig_full:.3f} mm"
+          f"{'' if have_figaroh else ', recorded'}); goal: full, all points, ≤ 0.85x")
+    print(f"{'level':<17}{'points':<8}{'priors':<13}{'params':>7}{'train':>9}{'val p1':>9}"
+          f"{'val all':>9}{'/ FIGAROH':>11}{'median data share':>19}")
+    x3 = {"length_mm": 3.0, "angle_deg": 0.3, "joint_zero_deg": 1.5}
+    for level in ("full", "full+compliance"):
+        for pts, (tr, va) in (("1", (tr1, va1)), ("all", (tr4, va4))):
+            for label, pr in (("off", None), ("default", "default"), ("default x3", x3)):
+                res = identify(model, tr, level, priors=pr)
+                ev = res.evaluate(va)
+                sh = sorted(res.data_share.values())
+                print(f"{level:<17}{pts:<8}{label:<13}{len(res.estimated):>7d}"
+                      f"{res.train['rms_mm']:>9.3f}{ev['rms_mm']:>9.3f}"
+                      f"{ev.get('rms_mm_all_points', ev['rms_mm']):>9.3f}"
+                      f"{ev['rms_mm'] / fig_full:>10.2f}x"
+                      + (f"{sh[len(sh) // 2]:>19.2f}" if sh else f"{'—':>19}"))
     if not have_figaroh:
         print("\n(FIGAROH not installed: pip install -r benchmarks/requirements.txt; FIGAROH "
               "columns are the figures recorded on this machine, benchmarks/README.md; * speed-up "
