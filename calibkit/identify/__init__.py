@@ -36,6 +36,10 @@ as before):
 - ``evaluate`` — :func:`identify_and_evaluate` (training and hold-out sets, nominal beside),
   :func:`cross_validate`.
 - ``tables`` — :func:`format_table`, :func:`format_summary`.
+- ``priors`` — tolerance priors (MAP identification): :func:`~calibkit.identify.priors.resolve_priors`,
+  the per-parameter prior σ, the data share 1 − σ²_post/σ²_prior.
+- ``tree`` — :func:`~calibkit.identify.tree.identify_tree`: several branches (arms, targets)
+  sharing a trunk in one fit.
 """
 
 from calibkit.identify.api import identify
