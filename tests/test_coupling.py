@@ -90,8 +90,27 @@ def test_identification_with_a_mimic_joint_recovers_an_injected_error(mimic):
     back = load_model_from_text(text, tool_frame="tool")
     assert back.joint_names == mimic.joint_names and back.coupling == mimic.coupling
     assert np.abs(back.fk(va.q[:5]) - res.model.fk(va.q[:5])).max() < 1e-9
-    with pytest.raises(ModelError, match="coupled joints"):
-        identify(mimic, tr, "full+compliance")
+    comp = identify(mimic, tr, "full+compliance", check=False)  # one per independent joint
+    assert comp.compliance.shape == (3,) and err(comp) < 2 * noise_3d
+
+
+def test_gravity_torques_of_a_coupled_chain_are_the_potentials_gradient(mimic):
+    """τ on the independent joints = −∂V/∂q (V the lumped masses' potential, gravity −z):
+    RNEA on every chain joint mapped by the coupling's transpose."""
+    from calibkit.identify.compliance import gravity_torques, lumped_inertials
+
+    masses = lumped_inertials(mimic)
+
+    def potential(q):
+        F = mimic.joint_frames(q[None])[0]
+        return sum(li.mass * 9.81 * (F[i + 1][:3, :3] @ li.com + F[i + 1][:3, 3])[2]
+                   for i, li in enumerate(masses))
+
+    q = np.array([0.3, -0.7, 1.1])
+    tau = gravity_torques(mimic, q[None])[0]
+    h = 1e-6
+    fd = [-(potential(q + h * e) - potential(q - h * e)) / (2 * h) for e in np.eye(3)]
+    assert tau == pytest.approx(fd, abs=1e-6)
 
 
 MDH = """

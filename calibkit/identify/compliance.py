@@ -15,13 +15,15 @@ Two models of the arm's own weight:
   (c_fitted ≈ c_true · τ_true/τ_lumped). The deflection it predicts, c·τ, is what matters and
   what is validated; the value itself is a true compliance only as far as the lumped masses are
   right. :func:`gravity_model` says which model a model gets.
+
+Coupled joints (:mod:`calibkit.kinematics.coupling`): RNEA runs on every joint of the chain
+and the torques are mapped to the independent joints by the coupling's transpose (virtual
+work, τ = Cᵀ·τ_chain); the compliance is per independent joint.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from calibkit.errors import ModelError
 
 from calibkit.kinematics import KinematicModel
 from calibkit.kinematics.model import LinkInertial
@@ -41,9 +43,9 @@ def lumped_inertials(model: KinematicModel) -> list:
     """The lumped model's link masses: per joint a point mass at the mid-point of its link,
     :data:`LUMPED_KG_PER_M` per metre (at least :data:`LUMPED_MIN_KG`), in the joint's frame."""
     q0 = np.clip(np.zeros(model.n_joints), model.lower, model.upper)
-    F = model.joint_frames(q0[None])[0]  # frame 0, joints 1..n, tool
+    F = model.joint_frames(q0[None])[0]  # frame 0, joints 1..n (every chain joint), tool
     out = []
-    for i in range(model.n_joints):
+    for i in range(len(model.joints)):
         a, b = F[i + 1], F[i + 2]
         r = a[:3, :3].T @ (b[:3, 3] - a[:3, 3])  # next origin in joint i's frame
         mass = max(LUMPED_KG_PER_M * float(np.linalg.norm(r)), LUMPED_MIN_KG)
@@ -65,18 +67,14 @@ def gravity_torques(model: KinematicModel, q: np.ndarray, payload_kg: float = 0.
 
     from calibkit.urdf import PinocchioChain
 
-    if getattr(model, "coupling", None):
-        raise ModelError(f"Model {model.name!r} has coupled joints {list(model.coupling)}; the "
-                         "gravity-compliance model does not handle couplings yet.",
-                         where=f"model {model.name}",
-                         fix="Use the levels frames, offsets or full for a coupled chain.")
     key = (float(payload_kg), tuple(np.asarray(payload_com, float)), tuple(gravity))
     cache = model.__dict__.setdefault("_gravity_models", {})  # models are never mutated
     if key not in cache:
         src = model
-        if model.link_inertials is None:
+        if model.link_inertials is None or model.coupling:  # RNEA on every chain joint
             src = KinematicModel(model.name, model.joints, model.base_nominal, model.tool_nominal,
-                                 lumped_inertials(model))
+                                 model.link_inertials if model.link_inertials is not None
+                                 else lumped_inertials(model))
         chain = PinocchioChain(src.to_urdf_string(), tool_frame="tool")
         m = chain.model
         m.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
@@ -87,9 +85,10 @@ def gravity_torques(model: KinematicModel, q: np.ndarray, payload_kg: float = 0.
                                 pin.Inertia(payload_kg, np.zeros(3), np.zeros((3, 3))), placement)
         cache[key] = (chain, m, m.createData())
     chain, m, d = cache[key]
-    q = np.atleast_2d(q)
-    out = np.empty_like(q)
-    for k, qa in enumerate(q):
+    q = np.atleast_2d(np.asarray(q, float))
+    qc = model.chain_q(q) if model.coupling else q
+    out = np.empty_like(qc)
+    for k, qa in enumerate(qc):
         tau = pin.computeGeneralizedGravity(m, d, chain.configuration(qa))
         out[k] = [-tau[m.idx_vs[j]] for j in chain.joint_ids]
-    return out
+    return out @ model._C if model.coupling else out
