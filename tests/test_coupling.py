@@ -163,3 +163,17 @@ def test_mimic_of_a_joint_off_the_chain_is_refused(tmp_path):
     f.write_text(text)
     with pytest.raises(ModelError, match="not on the calibrated chain"):
         calibkit.load_model(f, tool_frame="tool")
+
+
+def test_write_back_into_the_users_urdf_keeps_the_mimic(mimic, tmp_path):
+    """A calibrated coupled chain written back into a copy of the user's URDF (mimic offset
+    0.2 rad): it reloads with the calibrated forward kinematics and the same coupling."""
+    rng = np.random.default_rng(4)
+    p = mimic.nominal_params.copy()
+    p[:-12] += rng.normal(0, 1e-3, p.size - 12)
+    cal = mimic.with_params(p)
+    out = cal.to_urdf(tmp_path / "cal.urdf")
+    back = calibkit.load_model(out, tool_frame="tool")
+    assert back.joint_names == mimic.joint_names and back.coupling == mimic.coupling
+    q = rng.uniform(-1.5, 1.5, (8, 3))
+    assert np.abs(back.fk(q) - cal.fk(q)).max() < 1e-9

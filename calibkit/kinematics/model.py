@@ -228,7 +228,7 @@ class KinematicModel(_Export):
                 fix="Pass one row per pose and one column per joint, in model.joint_names order.")
         return q
 
-    def _chain(self, q, params):
+    def _chain(self, q, params, chain: bool = False):
         """Batched frames along the chain.
 
         Returns
@@ -237,7 +237,13 @@ class KinematicModel(_Export):
             Frame 0 (base after its correction), MDH frames 1..n, tool.
         full : (P_full,) parameter vector
         """
-        q = self.chain_q(q)
+        if chain:  # q already holds every chain joint (coupled ones too)
+            q = np.atleast_2d(np.asarray(q, float))
+            if q.shape[1] != len(self.joints):
+                raise ModelError(f"Chain joint array has shape {q.shape}, expected "
+                                 f"(N, {len(self.joints)}).", where=f"model {self.name}")
+        else:
+            q = self.chain_q(q)
         full = self._full(params)
         N, n = q.shape[0], len(self.joints)
         nj = 5 * n
@@ -335,14 +341,17 @@ class KinematicModel(_Export):
         """
         return self._chain(q, params)[0][:, -1].copy()
 
-    def joint_frames(self, q, params=None) -> np.ndarray:
+    def joint_frames(self, q, params=None, chain: bool = False) -> np.ndarray:
         """Frames along the chain for drawing: base (after its correction), MDH frames 1..n, tool.
+
+        ``chain``: q (N, n_chain) holds every chain joint, coupled ones too (default: the
+        independent joints, expanded through the coupling).
 
         Returns
         -------
         (N, n + 2, 4, 4) array, each frame2base.
         """
-        return self._chain(q, params)[0]
+        return self._chain(q, params, chain)[0]
 
     def identification_jacobian(self, q, params=None, kind: str = "position") -> np.ndarray:
         """Analytic Jacobian of the tool pose with respect to the active parameters.

@@ -38,7 +38,7 @@ def remember_urdf(model, chain) -> None:
     qp = chain.configuration(np.zeros(len(chain.joint_ids)))
     pin.framesForwardKinematics(m, d, qp)
     base_inv = d.oMf[chain.base_fid].inverse()
-    F = model.joint_frames(np.zeros((1, model.n_joints)))[0]
+    F = model.joint_frames(np.zeros((1, len(model.joints))), chain=True)[0]
     X = [np.linalg.inv(F[k + 1]) @ (base_inv * d.oMi[jid]).homogeneous
          for k, jid in enumerate(chain.joint_ids)]
     model.urdf_origin = {"source": chain.where if chain.where != "URDF text" else None,
@@ -81,7 +81,7 @@ def write_back_urdf_string(model, params=None, target2tool=None) -> str:
     qp = chain.configuration(np.zeros(len(chain.joint_ids)))
     pin.framesForwardKinematics(m, d, qp)
     base_inv = d.oMf[chain.base_fid].inverse()
-    F = model.joint_frames(np.zeros((1, model.n_joints)), params)[0]
+    F = model.joint_frames(np.zeros((1, len(model.joints))), params, chain=True)[0]
     U_nom = {jid: (base_inv * d.oMi[jid]).homogeneous for jid in chain.joint_ids}
     U_cal = {jid: F[k + 1] @ info["X"][k] for k, jid in enumerate(chain.joint_ids)}
     active = set(chain.joint_ids)
@@ -109,7 +109,7 @@ def write_back_urdf_string(model, params=None, target2tool=None) -> str:
         _set_origin(el, origin)
     # the tool: calibrated tool pose vs where the written URDF puts the tool frame
     tool = info["tool_frame"]
-    T_cal = model.joint_frames(np.zeros((1, model.n_joints)), params)[0][-1]
+    T_cal = model.joint_frames(np.zeros((1, len(model.joints))), params, chain=True)[0][-1]
     C = np.linalg.inv(calibrated_pose(tool)) @ T_cal
     mount = next((j for j in joints.values() if j.find("child") is not None
                   and j.find("child").get("link") == tool and j.get("type") == "fixed"), None)
