@@ -13,9 +13,14 @@ Per level: parameters, condition number, training, cross-validated and hold-out 
 calibkit's choice (:func:`calibkit.identify.choice.choose_level`: never worse than frames-only
 on hold-out, one-SE rule on CV) beside the unguarded ``full`` fit, and the warnings raised.
 
+The hold-out column "priors" is the same fit with the default tolerance priors
+(:mod:`calibkit.identify.priors`). The plausibility gates are off here, so that a fit that runs
+away shows its numbers instead of stopping the benchmark.
+
 Run::
 
-    .venv/bin/python benchmarks/bench_extrapolation.py [--train 60] [--seed 0]
+    .venv/bin/python benchmarks/bench_extrapolation.py [--train 60] [--seed 0] [--band 0.15]
+    .venv/bin/python benchmarks/bench_extrapolation.py --train 20 --band 0.05   # harsher
 """
 
 from __future__ import annotations
@@ -41,14 +46,16 @@ def compare(model, train, test, folds=5, title=""):
     rows, cv, warnings = {}, {}, []
     for lv in LEVELS:
         t0 = time.perf_counter()
-        res, rep = identify_and_evaluate(model, train, {"workspace": test}, level=lv)
-        cv[lv] = cross_validate(model, train, lv, k=folds)
+        # plausibility gates off (check=False): a fit that runs away is shown as its numbers
+        res, rep = identify_and_evaluate(model, train, {"workspace": test}, level=lv,
+                                         check=False)
+        cv[lv] = cross_validate(model, train, lv, k=folds, check=False)
         rows[lv] = dict(p=len(res.estimated), cond=res.condition_number,
                         train=res.train["rms_mm"], cv=cv[lv]["rms_mm"],
                         test=rep["sets"]["workspace"]["rms_mm"], s=time.perf_counter() - t0)
         warnings += [w for w in rep["warnings"] if w not in warnings]
         res_p, rep_p = identify_and_evaluate(model, train, {"workspace": test}, level=lv,
-                                             priors="default")
+                                             priors="default", check=False)
         rows[lv]["test_prior"] = rep_p["sets"]["workspace"]["rms_mm"]
         rows[lv]["train_prior"] = res_p.train["rms_mm"]
     choice = choose_level(LEVELS, cv, holdout={lv: r["test"] for lv, r in rows.items()})
