@@ -141,16 +141,19 @@ def main(argv=None) -> None:
           "angles, ±0.5° joint zeros), train 11-30, validate 11-26, point-1 validation RMS mm "
           f"and its ratio to FIGAROH full ({fig_full:.3f} mm"
           f"{'' if have_figaroh else ', recorded'}); goal: full, all points, ≤ 0.85x")
-    print(f"{'level':<17}{'points':<8}{'priors':<13}{'params':>7}{'train':>9}{'val p1':>9}"
+    print(f"{'level':<17}{'points':<8}{'priors':<14}{'params':>7}{'train':>9}{'val p1':>9}"
           f"{'val all':>9}{'/ FIGAROH':>11}{'median data share':>19}")
     x3 = {"length_mm": 3.0, "angle_deg": 0.3, "joint_zero_deg": 1.5}
     for level in ("full", "full+compliance"):
         for pts, (tr, va) in (("1", (tr1, va1)), ("all", (tr4, va4))):
-            for label, pr in (("off", None), ("default", "default"), ("default x3", x3)):
+            for label, pr in (("off", None), ("default", "default"), ("default x3", x3),
+                              ("evidence", "evidence")):
                 res = identify(model, tr, level, priors=pr)
+                if pr == "evidence":
+                    label = f"evidence x{res.priors['scale']:g}"
                 ev = res.evaluate(va)
                 sh = sorted(res.data_share.values())
-                print(f"{level:<17}{pts:<8}{label:<13}{len(res.estimated):>7d}"
+                print(f"{level:<17}{pts:<8}{label:<14}{len(res.estimated):>7d}"
                       f"{res.train['rms_mm']:>9.3f}{ev['rms_mm']:>9.3f}"
                       f"{ev.get('rms_mm_all_points', ev['rms_mm']):>9.3f}"
                       f"{ev['rms_mm'] / fig_full:>10.2f}x"

@@ -17,7 +17,7 @@
                       [--joints j1,j2,...] --data TRAIN.csv [--eval A.csv B.csv ...]
                       [--level frames|offsets|full|full+compliance] [--points first|all]
                       [--reregister-eval] [--eval-point [SET=]X,Y,Z (mm, tool frame)]
-                      [--priors off|default|FILE]
+                      [--priors off|default|evidence|FILE]
                       [--select auto|press|none]
                       [--weighting auto|instrument|uniform] [--json OUT.json]
                       (--level a,b,c: several levels in one run, with a summary table)
@@ -351,12 +351,13 @@ def _configure_identify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weighting", choices=("auto", "instrument", "uniform"), default="auto",
                    help="residual weights: the instrument's stated σ combined with the model's "
                         "residual level (auto, default), the stated σ alone, or equal")
-    p.add_argument("--priors", default="off", metavar="off|default|FILE",
+    p.add_argument("--priors", default="off", metavar="off|default|evidence|FILE",
                    help="tolerance priors (MAP identification): each parameter held near its "
                         "nominal by a Gaussian prior; default = ±1 mm lengths, ±0.1° angles, "
-                        "±0.5° joint zeros; FILE = YAML {length_mm, angle_deg, joint_zero_deg, "
-                        "joint_zero_mm, parameters: {name: value}}; off (default) = plain "
-                        "least squares")
+                        "±0.5° joint zeros; evidence = those tolerances scaled by the factor "
+                        "of highest model evidence (0.1…20); FILE = YAML {length_mm, "
+                        "angle_deg, joint_zero_deg, joint_zero_mm, scale, parameters: {name: "
+                        "value}}; off (default) = plain least squares")
     p.add_argument("--json", metavar="OUT.json", help="write the full result as JSON")
 
 

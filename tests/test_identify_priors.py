@@ -52,6 +52,9 @@ def test_prior_sigmas_by_kind_and_override(ur10e):
     sig = prior_sigmas(ur10e, names, pri)
     assert sig == pytest.approx([1e-3, math.radians(0.1), math.radians(0.5), math.radians(2.0),
                                  math.radians(0.1)])
+    assert prior_sigmas(ur10e, names, resolve_priors({"scale": 2.0,
+                        "parameters": {"elbow_joint.theta": 2.0}})) == pytest.approx(2 * sig)
+    assert resolve_priors("evidence")["scale"] == "evidence"
     assert param_kind(ur10e, "wrist_1_joint.theta") == "joint_zero"
     assert param_kind(ur10e, "wrist_1_joint.d") == "length"
     with pytest.raises(CellError, match="unknown parameters"):
@@ -136,7 +139,7 @@ def test_cli_priors_option(tmp_path, capsys):
         pytest.skip("sample data not present")
     assert main(["identify", "--model", "ur10e", "--data", str(fit), "--level", "offsets",
                  "--priors", "default"]) == 0
-    assert "tolerance priors: data share" in capsys.readouterr().out
+    assert "tolerance priors (x1): data share" in capsys.readouterr().out
     assert main(["identify", "--model", "ur10e", "--data", str(fit), "--priors",
                  str(tmp_path / "none.yaml")]) == 2
     assert "Prior file" in capsys.readouterr().err
@@ -187,3 +190,41 @@ def test_identify_step_takes_the_priors_from_cell_yaml(tmp_path):
     assert data["priors"]["angle_deg"] == 0.2 and set(data["data_share"]) == set(res.data_share)
     off = identify_step.run(cell, levels=("frames", "offsets"), folds=3, priors="off")
     assert off["priors"] is None and not off["results"]["offsets"].data_share
+
+
+def test_log_evidence_is_the_exact_marginal_likelihood_of_a_linear_problem():
+    """y = J·x + ε, ε ~ N(0, I), x ~ N(0, diag(σ²)): the Laplace evidence at the MAP estimate
+    equals log N(y; 0, I + J·diag(σ²)·Jᵀ) up to −M/2·log 2π, for any prior scale."""
+    from scipy.stats import multivariate_normal
+
+    from calibkit.identify.priors import log_evidence
+
+    rng = np.random.default_rng(0)
+    M, P = 30, 4
+    J = rng.normal(size=(M, P))
+    y = J @ rng.normal(0, 0.7, P) + rng.normal(size=M)
+    for s in (0.2, 1.0, 5.0):
+        lam = np.full(P, 1.0 / s)
+        x = np.linalg.solve(J.T @ J + np.diag(lam ** 2), J.T @ y)
+        exact = multivariate_normal(np.zeros(M), np.eye(M) + s ** 2 * J @ J.T).logpdf(y)
+        ours = log_evidence(y - J @ x, J, lam, x, np.ones(M))
+        assert ours - M / 2 * np.log(2 * np.pi) == pytest.approx(exact, abs=1e-9)
+
+
+def test_evidence_scale_picks_the_tolerance_size_from_the_data(ur10e):
+    """The virtual robot's geometry errors are ~5–10x smaller than the default tolerances
+    (0.2 mm, 0.3 mrad, 1 mrad zeros): with 40 poses, ``priors="evidence"`` chooses a scale
+    below 1, records the evidence of every scale tried, and is at the noise floor."""
+    from calibkit.identify.priors import EVIDENCE_SCALES
+
+    cell = VirtualCell(ur10e, seed=5, config=SimConfig().with_(compliance=False))
+    cell.warm_up()
+    tr = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(40)))
+    va = cell.measurement_set(cell.measure_poses(cell.random_reachable_poses(100)))
+    res = identify(ur10e, tr, "full", priors="evidence")
+    assert res.priors["scale_chosen_by"] == "evidence" and res.priors["scale"] < 1
+    ev = res.priors["evidence"]
+    assert set(ev) == {str(s) for s in EVIDENCE_SCALES}
+    assert ev[str(res.priors["scale"])] == max(ev.values()) == res.log_evidence
+    ls = identify(ur10e, tr, "full", select=None).evaluate(va)["rms_mm"]
+    assert res.evaluate(va)["rms_mm"] < 1.1 * ls

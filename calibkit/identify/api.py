@@ -12,7 +12,7 @@ from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_data
 from calibkit.identify.levels import _model_unknowns
 from calibkit.identify.plausibility import check_plausible
-from calibkit.identify.priors import from_prior_std, resolve_priors
+from calibkit.identify.priors import EVIDENCE_SCALES, from_prior_std, resolve_priors
 from calibkit.identify.problem import _Problem
 from calibkit.identify.result import IdentificationResult
 from calibkit.kinematics import KinematicModel
@@ -103,6 +103,23 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     if prior_std is not None and priors is not None:
         raise CalibkitError("Both priors and prior_std given.", fix="Give priors only.")
     tol = from_prior_std(prior_std) if prior_std is not None else resolve_priors(priors)
+    if tol is not None and tol.get("scale") == "evidence" and level == "frames":
+        tol = dict(tol, scale=1.0)  # no model parameter: nothing for the prior to hold
+    if tol is not None and tol.get("scale") == "evidence":  # the tolerances' size from the data
+        kw = dict(robust=robust, rtol=rtol, max_nfev=max_nfev, payload_kg=payload_kg,
+                  payload_com=payload_com, compliance=compliance, outlier_sigma=outlier_sigma,
+                  weighting=weighting, orientation=orientation, instrument2base=instrument2base,
+                  params=params, select=select, check=check,
+                  _nominal_for_gravity=_nominal_for_gravity)
+        fits = {sc: identify(model, ms, level, priors=dict(tol, scale=sc), **kw)
+                for sc in EVIDENCE_SCALES}
+        ok = [sc for sc in fits if np.isfinite(fits[sc].log_evidence)]
+        best = max(ok, key=lambda sc: fits[sc].log_evidence) if ok else 1.0
+        res = fits[best]
+        res.priors = dict(tol, scale=best, scale_chosen_by="evidence",
+                          evidence={str(sc): f.log_evidence for sc, f in fits.items()})
+        res.solve_seconds = time.perf_counter() - t_start
+        return res
     moved = np.ptp(ms.q, axis=0)
     warnings = [f"joint {j} never moved (range {mv:.2e}): its parameters are unobservable "
                 "and are removed" for j, mv in zip(model.joint_names, moved) if mv < 1e-4]

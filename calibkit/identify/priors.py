@@ -19,8 +19,11 @@ A cell overrides them in ``cell.yaml``::
       priors: {length_mm: 1.0, angle_deg: 0.1, joint_zero_deg: 0.5,
                parameters: {arm_5_joint.theta: 2.0}}   # one parameter, in its kind's unit
 
-``priors: off`` fits plain least squares. The CLI takes ``--priors off|default|FILE`` (a YAML
-file with the same keys).
+``priors: off`` fits plain least squares. ``scale`` multiplies every tolerance (default 1);
+``scale: evidence`` (or ``priors: evidence``) tries the scales :data:`EVIDENCE_SCALES` and keeps
+the fit of highest model evidence (Laplace marginal likelihood, :func:`log_evidence`): the
+tolerances' shape from the drawing, their size from the data (type-II maximum likelihood). The
+CLI takes ``--priors off|default|evidence|FILE`` (a YAML file with the same keys).
 
 What came from the data
 -----------------------
@@ -43,7 +46,9 @@ from calibkit.errors import CalibkitError, CellError
 #: Manufacturing-tolerance priors (1σ), in drawing units.
 DEFAULT_PRIORS = {"length_mm": 1.0, "angle_deg": 0.1, "joint_zero_deg": 0.5,
                   "joint_zero_mm": 1.0}
-_KEYS = tuple(DEFAULT_PRIORS) + ("parameters",)
+#: Scales of the tolerances tried by ``scale: evidence`` (the one of highest evidence is used).
+EVIDENCE_SCALES = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+_KEYS = tuple(DEFAULT_PRIORS) + ("parameters", "scale")
 _ANGLES = ("alpha", "beta", "theta", "rx", "ry", "rz")
 
 
@@ -76,6 +81,8 @@ def resolve_priors(spec, where: str = "priors") -> dict | None:
             return None
         if text.lower() in ("default", "on", "yes", "true"):
             return dict(DEFAULT_PRIORS, parameters={})
+        if text.lower() == "evidence":
+            return dict(DEFAULT_PRIORS, parameters={}, scale="evidence")
         return resolve_priors(_read_file(Path(text)), where=text)
     if not isinstance(spec, dict):
         raise CellError(f"The priors {spec!r} are neither off, default, a file nor a mapping.",
@@ -95,6 +102,10 @@ def resolve_priors(spec, where: str = "priors") -> dict | None:
                         fix="Give {parameter name: tolerance in mm or deg}.")
     out["parameters"] = {str(nm): _positive(v, f"{where}: parameters: {nm}")
                          for nm, v in params.items()}
+    if "scale" in spec and spec["scale"] != 1:
+        sc = spec["scale"]
+        out["scale"] = "evidence" if str(sc).lower() == "evidence" else \
+            _positive(sc, f"{where}: scale")
     return out
 
 
@@ -160,6 +171,10 @@ def prior_sigmas(model, names, priors: dict) -> np.ndarray:
     (len(names),) array
     """
     per = priors.get("parameters") or {}
+    scale = priors.get("scale", 1.0)
+    if not isinstance(scale, (int, float)):
+        raise CalibkitError(f"Prior scale {scale!r} is not a number here.",
+                            fix="identify() resolves scale: evidence itself; give a number.")
     unknown = [nm for nm in per if nm not in model.param_names]
     if unknown:
         raise CellError(f"Priors given for unknown parameters {unknown}.",
@@ -175,7 +190,7 @@ def prior_sigmas(model, names, priors: dict) -> np.ndarray:
             v = priors["joint_zero_deg"] if angle else priors["joint_zero_mm"]
         else:
             v = priors[f"{kind}_deg" if angle else f"{kind}_mm"]
-        out[k] = math.radians(v) if angle else v * 1e-3
+        out[k] = scale * (math.radians(v) if angle else v * 1e-3)
     return out
 
 
@@ -216,3 +231,33 @@ def data_share(J: np.ndarray, prior_w: np.ndarray) -> tuple[np.ndarray, np.ndarr
     cov = np.linalg.pinv(Hs, rcond=1e-15) / np.outer(s, s)
     ratio = np.where(lam > 0, np.clip(np.diag(cov) * lam, 0.0, 1.0), np.nan)
     return ratio, 1.0 - ratio
+
+
+def log_evidence(e, J, prior_w, dx, w) -> float:
+    """Laplace approximation of the log marginal likelihood (model evidence) of a MAP fit, nats.
+
+    ``log p(data) ≈ Σ log wᵢ − ½ Σ eᵢ² − ½ Σ (λⱼ·Δxⱼ)² + Σ log λⱼ − ½ log det(JᵀJ + Λ)``
+    (constants dropped; unknowns without a prior, the frames, have a flat prior: their constant
+    is the same for every prior scale). Compares prior scales on the same data and weights.
+
+    Parameters
+    ----------
+    e : (M,) array
+        Weighted residuals at the solution.
+    J : (M, P) array
+        Weighted Jacobian of the estimated unknowns.
+    prior_w : (P,) array
+        1/σ_prior (0: no prior).
+    dx : (P,) array
+        Estimate − nominal.
+    w : (M,) array
+        The residuals' weights 1/σ (their normalisation term).
+    """
+    lam = np.asarray(prior_w, float)
+    H = J.T @ J + np.diag(lam ** 2)
+    s = np.sqrt(np.clip(np.diag(H), 1e-300, None))
+    sign, logdet = np.linalg.slogdet(H / np.outer(s, s))
+    logdet += 2 * np.sum(np.log(s))
+    has = lam > 0
+    return float(np.sum(np.log(w)) - 0.5 * float(e @ e) - 0.5 * float(np.sum((lam * dx) ** 2))
+                 + float(np.sum(np.log(lam[has]))) - 0.5 * logdet) if sign > 0 else float("-inf")

@@ -13,7 +13,7 @@ from calibkit.errors import CalibkitError, DataError
 from calibkit.identify.checks import _check_joint_names
 from calibkit.identify.choice import validity_region
 from calibkit.identify.compliance import gravity_torques
-from calibkit.identify.priors import data_share
+from calibkit.identify.priors import data_share, log_evidence
 from calibkit.identify.stats import orientation_error_stats, position_error_stats
 from calibkit.kinematics import KinematicModel, delta_transform
 from calibkit.measurements import MeasurementSet
@@ -54,6 +54,7 @@ class IdentificationResult:
     priors: dict | None = None  # the tolerance priors used (drawing units), None = none
     prior_std: dict = field(default_factory=dict)  # name -> prior σ (m, rad) of each estimated
     data_share: dict = field(default_factory=dict)  # name -> 1 − σ²_post/σ²_prior (prior'd only)
+    log_evidence: float = float("nan")  # Laplace log marginal likelihood (with priors), nats
 
     def predict_points(self, q: np.ndarray, points=None) -> np.ndarray:
         """Predicted target points in the instrument frame, (N, K, 3) m, with compliance.
@@ -148,6 +149,7 @@ class IdentificationResult:
             "priors": self.priors,
             "prior_std": {k: float(v) for k, v in self.prior_std.items()},
             "data_share": {k: float(v) for k, v in self.data_share.items()},
+            "log_evidence": self.log_evidence,
         }
 
 
@@ -165,11 +167,13 @@ class _ResultStage:
         Jk = J[:, keep]
         est_names = [nm for nm, k in zip(names, keep) if k]
         shares, prior_sd = {}, {}
+        log_ev = float("nan")
         if has_prior:  # how much of each estimate came from the data, how much from the prior
             share = data_share(Jk, prior_w)[1]
             for nm, pw, sh in zip(est_names, prior_w, share):
                 if pw > 0:
                     shares[nm], prior_sd[nm] = float(sh), float(1.0 / pw)
+            log_ev = log_evidence(e, Jk, prior_w, x[keep] - x_nom, self.weight_vector())
         if has_prior:  # covariance and conditioning of the MAP problem
             Jk = np.vstack([Jk, np.diag(prior_w)])
             e_cov = np.concatenate([e, prior_w * (x[keep] - x_nom)])
@@ -202,7 +206,7 @@ class _ResultStage:
             iterations=int(nfev), stop_reason=status, solve_seconds=0.0,
             train={}, sigma2=sigma2, residuals=res_m, outliers=outliers, warnings=warnings,
             selection=selection, validity=validity_region(self.ms.q, model.joint_names),
-            priors=priors, prior_std=prior_sd, data_share=shares)
+            priors=priors, prior_std=prior_sd, data_share=shares, log_evidence=log_ev)
         # the result's model already holds p; keep the compliance for predictions
         result.train = position_error_stats(res_m[:, 0])
         if K > 1:

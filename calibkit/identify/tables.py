@@ -28,7 +28,11 @@ def format_table(report: dict) -> str:
     if shares:
         v = sorted(shares.values())
         mostly_prior = [nm for nm, sh in shares.items() if sh < 0.5]
-        lines.append(f"tolerance priors: data share (1 − σ²_post/σ²_prior) median "
+        pri = report.get("priors") or {}
+        scale = pri.get("scale", 1.0)
+        lines.append(f"tolerance priors (x{scale:g}"
+                     + (", scale of highest evidence" if pri.get("scale_chosen_by") else "")
+                     + f"): data share (1 − σ²_post/σ²_prior) median "
                      f"{v[len(v) // 2]:.2f}, min {v[0]:.2f}; {len(mostly_prior)} of {len(v)} "
                      "parameters mostly from the prior (share < 0.5)"
                      + (": " + ", ".join(mostly_prior[:8]) + (" …" if len(mostly_prior) > 8

@@ -11,6 +11,11 @@ from calibkit.identify.levels import DEFAULT_POINT_STD, DEFAULT_ROT_STD
 class _Weights:
     """Re-weighting stages of :class:`~calibkit.identify.problem._Problem` (a mixin)."""
 
+    def weight_vector(self):
+        """The weights 1/σ of every residual row, in residual order (positions, rotations)."""
+        w = self.w.ravel()
+        return np.concatenate([w, self.w_rot.ravel()]) if self.use_rot else w
+
     def reweight_at_start(self):
         """Weights from the variance components of the residual at x0 (no warning: it is the
         nominal model's residual)."""
