@@ -14,7 +14,8 @@ calibkit's choice (:func:`calibkit.identify.choice.choose_level`: never worse th
 on hold-out, one-SE rule on CV) beside the unguarded ``full`` fit, and the warnings raised.
 
 The hold-out column "priors" is the same fit with the default tolerance priors
-(:mod:`calibkit.identify.priors`). The plausibility gates are off here, so that a fit that runs
+(:mod:`calibkit.identify.priors`), "evidence" with those tolerances scaled by the factor of
+highest model evidence (``priors="evidence"``). The plausibility gates are off here, so that a fit that runs
 away shows its numbers instead of stopping the benchmark.
 
 Run::
@@ -58,14 +59,19 @@ def compare(model, train, test, folds=5, title=""):
                                              priors="default", check=False)
         rows[lv]["test_prior"] = rep_p["sets"]["workspace"]["rms_mm"]
         rows[lv]["train_prior"] = res_p.train["rms_mm"]
+        res_e, rep_e = identify_and_evaluate(model, train, {"workspace": test}, level=lv,
+                                             priors="evidence", check=False)
+        rows[lv]["test_evid"] = rep_e["sets"]["workspace"]["rms_mm"]
+        rows[lv]["scale"] = (res_e.priors or {}).get("scale", 1.0)
     choice = choose_level(LEVELS, cv, holdout={lv: r["test"] for lv, r in rows.items()})
     cv_only = choose_level(LEVELS, cv)
     print(f"\n{title}: train {train.n_poses} poses, test {test.n_poses} (RMS mm)")
     print(f"  {'level':<9}{'params':>7}{'cond':>10}{'train':>9}{'cv':>9}{'hold-out':>10}"
-          f"{'s':>7}{'priors: train':>15}{'hold-out':>10}")
+          f"{'s':>7}{'priors: train':>15}{'hold-out':>10}{'evidence: hold-out':>20}")
     for lv, r in rows.items():
         print(f"  {lv:<9}{r['p']:>7d}{r['cond']:>10.0f}{r['train']:>9.3f}{r['cv']:>9.3f}"
-              f"{r['test']:>10.3f}{r['s']:>7.1f}{r['train_prior']:>15.3f}{r['test_prior']:>10.3f}")
+              f"{r['test']:>10.3f}{r['s']:>7.1f}{r['train_prior']:>15.3f}{r['test_prior']:>10.3f}"
+              f"{r['test_evid']:>13.3f} (x{r['scale']:g})")
     ch = choice["chosen"]
     print(f"  calibkit's choice: {ch} {rows[ch]['test']:.3f} mm on hold-out | unguarded full "
           f"{rows['full']['test']:.3f} mm | nominal (frames-only) {rows['frames']['test']:.3f} mm"
@@ -81,6 +87,9 @@ def compare(model, train, test, folds=5, title=""):
     print(f"  goal (chosen ≤ nominal on hold-out, warning raised): {'met' if ok else 'NOT met'}")
     worse = [lv for lv in LEVELS[1:] if rows[lv]["test_prior"] > rows["frames"]["test"]]
     print(f"  with the default tolerance priors, every calibrated level ≤ nominal on hold-out: "
+          f"{'met' if not worse else 'NOT met (' + ', '.join(worse) + ')'}")
+    worse = [lv for lv in LEVELS[1:] if rows[lv]["test_evid"] > rows["frames"]["test"]]
+    print(f"  with the evidence-scaled priors, every calibrated level ≤ nominal on hold-out: "
           f"{'met' if not worse else 'NOT met (' + ', '.join(worse) + ')'}")
     return rows, choice
 
