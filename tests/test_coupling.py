@@ -177,3 +177,9 @@ def test_write_back_into_the_users_urdf_keeps_the_mimic(mimic, tmp_path):
     assert back.joint_names == mimic.joint_names and back.coupling == mimic.coupling
     q = rng.uniform(-1.5, 1.5, (8, 3))
     assert np.abs(back.fk(q) - cal.fk(q)).max() < 1e-9
+
+
+def test_a_mimic_joint_left_out_of_the_chain_is_refused():
+    """Leaving the mimic joint out of --joints would hold it at zero: refused, with the fix."""
+    with pytest.raises(ModelError, match="mimics 'j2' and moves the tool"):
+        calibkit.load_model(MIMIC_URDF, tool_frame="tool", joints=["j1", "j2", "j4"])

@@ -114,10 +114,12 @@ def coupling_map(chain_names, coupling: dict) -> tuple[list, np.ndarray, np.ndar
     return ind, C, c0
 
 
-def urdf_mimic_coupling(urdf_text: str, chain_names) -> dict:
+def urdf_mimic_coupling(urdf_text: str, chain_names, path_joints=None) -> dict:
     """The ``<mimic>`` tags of a URDF's chain joints as a coupling (see :func:`check_coupling`).
 
-    A chain joint that mimics a joint off the chain is refused (its motion would be unknown).
+    A chain joint that mimics a joint off the chain is refused (its motion would be unknown),
+    and so is a joint on the path ``path_joints`` (between base and tool) that mimics a chain
+    joint but was left out of the chain (it would be held at zero instead of following).
     """
     import xml.etree.ElementTree as ET
 
@@ -129,6 +131,12 @@ def urdf_mimic_coupling(urdf_text: str, chain_names) -> dict:
     out = {}
     for j in root.iter("joint"):
         m = j.find("mimic")
+        if m is not None and j.get("name") not in names and m.get("joint") in names \
+                and j.get("name") in set(path_joints or ()):
+            raise ModelError(f"URDF joint {j.get('name')!r} mimics {m.get('joint')!r} and moves "
+                             "the tool, but is not in the chain's joints.", where="URDF <mimic>",
+                             fix=f"Add {j.get('name')!r} to the joints (--joints): it is then "
+                                 "coupled, not measured.")
         if m is None or j.get("name") not in names:
             continue
         src = m.get("joint")

@@ -25,7 +25,11 @@ def load_urdf(path, base_frame=None, tool_frame=None, joints=None, hayati=None,
         pin_chain.joint_names, pin_chain.types, points, dirs, tool, lo, hi, parallel_tol, hayati)
     inertials = _link_inertials(pin_chain, frames, qp)
     name = pin_chain.model.name or (Path(str(path)).stem if not str(path).lstrip().startswith("<") else "urdf")
-    coupling = urdf_mimic_coupling(pin_chain.urdf_text, pin_chain.joint_names) \
+    pm = pin_chain.model
+    tool_path = pin_chain._ancestors(pm.frames[pin_chain.tool_fid].parentJoint)
+    base_path = set(pin_chain._ancestors(pm.frames[pin_chain.base_fid].parentJoint))
+    path = [pm.names[j] for j in tool_path if j not in base_path]
+    coupling = urdf_mimic_coupling(pin_chain.urdf_text, pin_chain.joint_names, path) \
         if getattr(pin_chain, "urdf_text", None) else {}
     model = KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path),
                            coupling=coupling)
