@@ -59,7 +59,7 @@ def test_two_arms_on_a_torso_in_one_fit(tree):
     fitting each arm alone (where the torso is fitted twice)."""
     nom, train, val = tree
     res = identify_tree(nom, train, "full")
-    assert res.trunk == ["t1", "t2"]
+    assert res.trunk == ["t1", "t2"] and res.condition_number < 1e3  # redundancies removed
     assert res.shared and all(nm.split(".")[0] in ("t1", "t2") for nm in res.shared)
     assert "a:t2.theta" in res.values and "b:t2.theta" in res.values  # each arm's attachment
     noise_3d = 1e3 * 1e-5 * np.sqrt(3)

@@ -154,17 +154,17 @@ def identify_tree(models: dict, sets: dict, level: str = "full", *, priors=None,
             sig = prior_sigmas(models[b], nm_model, tol)
             prior_w[cols[b][:len(nm_model)]] = 1.0 / sig
 
-    def stacked(x):
+    def stacked(x, at_prediction=False):
         es, Js = [], []
         for b in branches:
-            e, J = probs[b].residuals(x[cols[b]])
+            e, J = probs[b].residuals(x[cols[b]], at_prediction=at_prediction)
             G = np.zeros((len(e), len(gnames)))
             G[:, cols[b]] = J  # a branch's unknowns are distinct columns
             es.append(e)
             Js.append(G)
         return np.concatenate(es), np.vstack(Js)
 
-    _, J0 = stacked(x0)
+    _, J0 = stacked(x0, at_prediction=True)  # exact redundancies stay exact (rank test)
     keep, removed = observability.identifiable_subset(J0, gnames, rtol=rtol, always_keep=frames,
                                                       describe=describe_param)
     pw, xn = prior_w[keep], x0[keep]
