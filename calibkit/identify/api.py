@@ -132,8 +132,9 @@ def identify(model: KinematicModel, ms: MeasurementSet, level: str = "full", *,
     # Variance components ("auto" weighting): the residual holds the instrument noise AND what
     # the model cannot explain (σ0, the same for every point). Weighting by the instrument's σ
     # alone is right only when σ0 is negligible; otherwise it over-trusts the "quiet" points.
-    auto_w = weighting == "auto" and ms.point_std is not None and \
-        np.ptp(pb.std) > 0.1 * pb.std.mean()
+    # with priors always: the weights' scale (stated σ or a default) sets data : prior
+    auto_w = weighting == "auto" and ((ms.point_std is not None and
+                                       np.ptp(pb.std) > 0.1 * pb.std.mean()) or tol is not None)
     if auto_w:  # σ0 from the frames-only fit (for the frames level: its closed-form start)
         pb.reweight_at_start()
     if select == "auto":  # PRESS where poses are few for the candidates (it then matters);
