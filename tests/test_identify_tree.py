@@ -84,6 +84,8 @@ def test_tree_with_priors_and_bad_input(tree):
         identify_tree({"a": nom["a"]}, {"a": train["a"]})
     with pytest.raises(CalibkitError, match="not available for trees"):
         identify_tree(nom, train, "full+compliance")
+    with pytest.raises(CalibkitError, match="not available for trees"):
+        identify_tree(nom, train, "full", priors="evidence")
     lone = load_model_from_text(TREE_URDF.read_text(), tool_frame="tool_a",
                                 joints=["a_1", "a_2", "a_3"])
     ms = train["a"].subset(np.arange(train["a"].n_poses))

@@ -123,6 +123,11 @@ def identify_tree(models: dict, sets: dict, level: str = "full", *, priors=None,
                                      fix="Load every branch from the same description (URDF).")
                 shared_nom[nm] = v
     tol = resolve_priors(priors)
+    if tol is not None and tol.get("scale") == "evidence":
+        raise CalibkitError("The evidence-chosen prior scale is not available for trees.",
+                            where="identify_tree(priors=...)",
+                            fix="Give the tolerances (or a numeric scale), e.g. "
+                                "priors='default'.")
     # the shared instrument frame: closed form on the largest branch, offsets of the others
     big = max(branches, key=lambda b: sets[b].n_poses)
     T0, _ = closed_form_registration(models[big].fk(sets[big].q), sets[big].points, max_iter=5)
