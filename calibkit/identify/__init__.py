@@ -62,6 +62,7 @@ from calibkit.identify.solver import _embed as _embed
 from calibkit.identify.solver import _solve as _solve
 from calibkit.identify.stats import orientation_error_stats, position_error_stats
 from calibkit.identify.tables import format_summary, format_table
+from calibkit.identify.tree import TreeResult, identify_tree
 from calibkit.identify.weights import _combined_weights as _combined_weights
 from calibkit.identify.weights import _default_rot_std as _default_rot_std
 from calibkit.identify.weights import _default_std as _default_std
@@ -72,5 +73,5 @@ __all__ = [
     "DEFAULT_ROT_STD", "NOT_SELECTED_REASON", "IdentificationResult", "identify",
     "identify_and_evaluate", "cross_validate", "level_parameters", "describe_param",
     "not_selected", "position_error_stats", "orientation_error_stats", "gravity_torques",
-    "closed_form_registration", "format_table", "format_summary",
+    "closed_form_registration", "format_table", "format_summary", "identify_tree", "TreeResult",
 ]
