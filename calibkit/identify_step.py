@@ -146,6 +146,8 @@ def write(cell, run_out: dict) -> Path:
         "accuracy_goal_mm": goal,
         "meets_goal": bool(val.get("mean_mm", np.inf) <= goal),
         "choice": choice_text(run_out),
+        "priors": "off" if not run_out.get("priors") else ", ".join(
+            f"{k} {v:g}" for k, v in run_out["priors"].items() if isinstance(v, (int, float))),
     }
     data = {
         "train": res.train, "validation": val, "nominal_validation": nominal_val,

@@ -186,6 +186,7 @@ def test_identify_step_takes_the_priors_from_cell_yaml(tmp_path):
     assert res.data_share and all(0 <= v <= 1 for v in res.data_share.values())
     assert "data_share" in identify_step.parameter_table(res).columns
     identify_step.write(cell, out)
+    assert "angle_deg 0.2" in cell.read_result("04_identify").summary["priors"]
     data = cell.read_result("04_identify").data
     assert data["priors"]["angle_deg"] == 0.2 and set(data["data_share"]) == set(res.data_share)
     off = identify_step.run(cell, levels=("frames", "offsets"), folds=3, priors="off")
