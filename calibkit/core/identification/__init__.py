@@ -36,6 +36,10 @@ as before):
 - ``evaluate`` — :func:`identify_and_evaluate` (training and hold-out sets, nominal beside),
   :func:`cross_validate`.
 - ``tables`` — :func:`format_table`, :func:`format_summary`.
+- ``priors`` — tolerance priors (MAP identification): :func:`~calibkit.core.identification.priors.resolve_priors`,
+  the per-parameter prior σ, the data share 1 − σ²_post/σ²_prior.
+- ``tree`` — :func:`~calibkit.core.identification.tree.identify_tree`: several branches (arms, targets)
+  sharing a trunk in one fit.
 """
 
 from calibkit.core.identification.api import identify
@@ -58,6 +62,7 @@ from calibkit.core.identification.solver import _embed as _embed
 from calibkit.core.identification.solver import _solve as _solve
 from calibkit.core.identification.stats import orientation_error_stats, position_error_stats
 from calibkit.core.identification.tables import format_summary, format_table
+from calibkit.core.identification.tree import TreeResult, identify_tree
 from calibkit.core.identification.weights import _combined_weights as _combined_weights
 from calibkit.core.identification.weights import _default_rot_std as _default_rot_std
 from calibkit.core.identification.weights import _default_std as _default_std
@@ -68,5 +73,5 @@ __all__ = [
     "DEFAULT_ROT_STD", "NOT_SELECTED_REASON", "IdentificationResult", "identify",
     "identify_and_evaluate", "cross_validate", "level_parameters", "describe_param",
     "not_selected", "position_error_stats", "orientation_error_stats", "gravity_torques",
-    "closed_form_registration", "format_table", "format_summary",
+    "closed_form_registration", "format_table", "format_summary", "identify_tree", "TreeResult",
 ]

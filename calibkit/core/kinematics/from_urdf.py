@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.core.kinematics.axes import mdh_from_axes
+from calibkit.core.kinematics.coupling import urdf_mimic_coupling
 from calibkit.core.kinematics.model import DEFAULT_PARALLEL_TOL, KinematicModel, LinkInertial
 from calibkit.core.kinematics.urdf_writeback import remember_urdf
 from calibkit.core.urdf import PinocchioChain
@@ -24,7 +25,14 @@ def load_urdf(path, base_frame=None, tool_frame=None, joints=None, hayati=None,
         pin_chain.joint_names, pin_chain.types, points, dirs, tool, lo, hi, parallel_tol, hayati)
     inertials = _link_inertials(pin_chain, frames, qp)
     name = pin_chain.model.name or (Path(str(path)).stem if not str(path).lstrip().startswith("<") else "urdf")
-    model = KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path))
+    pm = pin_chain.model
+    tool_path = pin_chain._ancestors(pm.frames[pin_chain.tool_fid].parentJoint)
+    base_path = set(pin_chain._ancestors(pm.frames[pin_chain.base_fid].parentJoint))
+    path = [pm.names[j] for j in tool_path if j not in base_path]
+    coupling = urdf_mimic_coupling(pin_chain.urdf_text, pin_chain.joint_names, path) \
+        if getattr(pin_chain, "urdf_text", None) else {}
+    model = KinematicModel(name, mdh_joints, base, tool_nom, inertials, source=str(path),
+                           coupling=coupling)
     remember_urdf(model, pin_chain)  # to write calibrated values back into this URDF
     return model
 
