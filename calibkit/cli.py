@@ -193,7 +193,7 @@ def _configure_cell(p: argparse.ArgumentParser) -> None:
 def format_status(cell) -> str:
     """The ``calibkit status`` table of a cell, as text."""
     from calibkit import inputs
-    from calibkit.report import headline
+    from calibkit.headlines import headline
 
     inputs.load_all()
     rows = cell.status()
@@ -208,7 +208,7 @@ def format_status(cell) -> str:
     w = max(len(r.step) for r in rows)
     lines.append(f"{'step':<{w}}  {'state':<7}  headline")
     for r in rows:
-        head = headline(r.summary) if r.summary else ""
+        head = headline(r.step, r.summary) if r.summary else ""
         lines.append(f"{r.step:<{w}}  {r.state:<7}  {head}".rstrip())
         if r.reason:
             lines.append(f"{'':<{w}}  {'':<7}  why: {r.reason}")

@@ -707,35 +707,9 @@ def checklist(cell, step: str, **facts) -> Checklist:
 
 
 # ------------------------------------------------------------------------------ dashboard
-#: Headline numbers of each step on the dashboard (summary key, label).
-HEADLINES = {
-    "01_master": [("residual_zero_error_deg", "zero error after"), ("joints_corrected", "corrected")],
-    "02_warmup": [("time_to_warm_min", "time to warm"), ("remaining_drift_mm", "drift to come")],
-    "03_collect": [("n_train", "fit poses"), ("n_validation", "hold-out poses"),
-                   ("forecast_validation_rms_mm", "forecast")],
-    "04_identify": [("level", "level"), ("validation_mean_mm", "hold-out mean"),
-                    ("nominal_validation_mean_mm", "nominal")],
-    "05_tcp_frames": [("tcp_std_mm", "TCP σ"), ("min_angle_deg", "min touch angle")],
-    "06_payload": [("mass_kg", "mass"), ("mass_std_kg", "σ")],
-    "07_handeye": [("translation_std_mm", "σ"), ("rotation_std_deg", "σ rot")],
-    "08_validate": [("ap_before_mm", "AP before"), ("ap_after_mm", "AP after"),
-                    ("rp_after_mm", "RP")],
-}
 _VERDICT_KEYS = ("mastered", "warm", "meets_goal", "meets_accuracy_goal",
                  "meets_repeatability_goal", "physically_consistent", "verdict", "touch_verdict",
                  "gap_flagged", "shift_fit_consistent")
-
-
-def _fmt(key: str, v) -> str:
-    unit = next((u for s, u in (("_mm", " mm"), ("_deg", "°"), ("_kg", " kg"), ("_min", " min"),
-                                ("_s", " s"), ("_px", " px")) if key.endswith(s)), "")
-    if isinstance(v, bool) or v is None or isinstance(v, str):
-        return str(v)
-    if isinstance(v, (int, np.integer)):
-        return f"{v}{unit}"
-    if isinstance(v, (float, np.floating)):
-        return f"{v:.3g}{unit}"
-    return f"{v}{unit}"
 
 
 class Dashboard:
@@ -746,8 +720,8 @@ class Dashboard:
         self.rows = []
         for s in cell.status():
             summ = s.summary or {}
-            heads = [f"{label} {_fmt(k, summ[k])}" for k, label in HEADLINES.get(s.step, [])
-                     if k in summ]
+            from calibkit.headlines import headline
+
             verdicts = [f"{k}={summ[k]}" for k in _VERDICT_KEYS if k in summ]
             cl = cell.path / "steps" / s.step / "checklist.json"
             accepted = None
@@ -760,7 +734,7 @@ class Dashboard:
                 except (ValueError, UnicodeDecodeError, AttributeError):
                     accepted = None
             self.rows.append({"step": s.step, "title": STEP_TITLES.get(s.step, ""),
-                              "state": s.state, "headline": ", ".join(heads),
+                              "state": s.state, "headline": headline(s.step, summ),
                               "verdicts": ", ".join(verdicts),
                               "checklist": {True: "accepted", False: "open", None: "",
                                             "earlier": "accepted for earlier data"}[accepted],

@@ -34,18 +34,10 @@ import numpy as np
 SectionFn = Callable[[Any, Any], str]
 SECTIONS: dict[str, SectionFn] = {}
 
-#: summary-key suffix -> (unit shown, default decimals)
-UNIT_SUFFIXES = {
-    "mm": ("mm", 3), "um": ("µm", 1), "m": ("m", 4), "deg": ("°", 4), "mdeg": ("m°", 1),
-    "mrad": ("mrad", 3), "urad": ("µrad", 1), "rad": ("rad", 5), "s": ("s", 1), "min": ("min", 1),
-    "h": ("h", 2), "kg": ("kg", 3), "g": ("g", 1), "C": ("°C", 2), "pct": ("%", 1),
-    "px": ("px", 3), "N": ("N", 2), "Nm": ("N·m", 3), "kgm2": ("kg·m²", 5),
-}
-_DIGITS_BY_UNIT = {u: d for u, d in UNIT_SUFFIXES.values()}
-_NO_SPACE_UNITS = {"°", "%", "m°"}
+from calibkit.numbers import MINUS, UNIT_SUFFIXES, fmt, split_key, vector  # noqa: E402,F401
+
 # Markup-significant characters of typst (escaping any other ASCII punctuation is harmless too).
 _SPECIAL = set("\\#$*_@<>`[]~/\"'=-+.")
-MINUS = "\u2212"
 
 
 class Markup(str):
@@ -92,73 +84,19 @@ def typst_str(text: Any) -> str:
     return f'"{s}"'
 
 
-def fmt(value: Any, unit: str | None = None, digits: int | None = None) -> str:
-    """Format a number for the report (and the ``calibkit status`` table).
-
-    Parameters
-    ----------
-    value : float, int, bool, str, None or sequence of these
-        None and non-finite floats give "–"; bools "yes"/"no"; strings are returned as they are.
-    unit : str, optional
-        Shown after the number ("mm", "°", "µm", ...), with a no-break space (none before ° and %).
-    digits : int, optional
-        Decimals (default by unit: mm 3, µm 1, ° 4, ... else 3). Magnitudes below ``10**-digits``
-        or from 1e6 on are shown in scientific notation.
-
-    Returns
-    -------
-    str
-        Plain text (escape it before putting it in markup; :func:`table` does). Negative numbers
-        use the minus sign U+2212, as typst typesets them.
-    """
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return ", ".join(fmt(v, None, digits) for v in np.asarray(value, dtype=object).ravel()) + (
-            f"\u00a0{unit}" if unit else "")
-    if isinstance(value, (bool, np.bool_)):
-        text = "yes" if value else "no"
-    elif value is None:
-        text = "–"
-    elif isinstance(value, (int, np.integer)):
-        text = str(int(value))
-    elif isinstance(value, (float, np.floating)):
-        v = float(value)
-        d = digits if digits is not None else _DIGITS_BY_UNIT.get(unit, 3)
-        if not math.isfinite(v):
-            text = "–"
-        elif v != 0 and (abs(v) < 10.0 ** -d or abs(v) >= 1e6):
-            text = f"{v:.2e}"
-        else:
-            text = f"{v:.{d}f}"
-            if float(text) == 0:
-                text = text.lstrip("-")
-    else:
-        return str(value)
-    text = text.replace("-", MINUS)
-    if unit and text != "–":
-        text += unit if unit in _NO_SPACE_UNITS else "\u00a0" + unit
-    return text
-
-
-def split_key(key: str) -> tuple[str, str | None, int | None]:
-    """Split a summary key into (label, unit, digits): ``"rms_mm"`` -> ``("rms", "mm", 3)``."""
-    head, _, suffix = key.rpartition("_")
-    if head and suffix in UNIT_SUFFIXES:
-        unit, digits = UNIT_SUFFIXES[suffix]
-        return head.replace("_", " "), unit, digits
-    return key.replace("_", " "), None, None
-
-
 def format_summary_item(key: str, value: Any) -> tuple[str, str]:
     """(label, formatted value) of one summary entry, unit taken from the key suffix."""
     label, unit, digits = split_key(key)
     return label, fmt(value, unit, digits)
 
 
-def headline(summary: dict, n: int = 3) -> str:
-    """The first ``n`` summary entries as ``"label value, label value"`` (plain text)."""
-    items = [format_summary_item(k, v) for k, v in list(summary.items())[:n]]
-    more = " …" if len(summary) > n else ""
-    return ", ".join(f"{label} {text}" for label, text in items) + more
+def headline(summary: dict, n: int = 3, step: str | None = None) -> str:
+    """A step's summary in one sentence with units (:func:`calibkit.headlines.headline`); without
+    ``step`` (or for an unknown summary) its first ``n`` quantities and how many more there are."""
+    from calibkit.headlines import generic_headline
+    from calibkit.headlines import headline as _headline
+
+    return _headline(step, summary) if step else generic_headline(summary, n)
 
 
 def _cell(c: Any) -> str:
