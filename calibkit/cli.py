@@ -9,7 +9,7 @@
     calibkit import CELL STEP FILE... [--kind K] [--role R]
     calibkit run CELL [--step S | --from S] [--skip S,...] [--smoke] [--confirm ITEM,...|all]
                  [--operator NAME] [--no-report]
-    calibkit report CELL [--out FILE] [--date YYYY-MM-DD]
+    calibkit report CELL [--out FILE] [--date YYYY-MM-DD] [--customer C] [--serial S] [--operator O]
     calibkit demo [--out DIR] [--smoke]
     calibkit new CELL --robot ur10e --scenario NAME      (a training cell with a deliberate fault)
     calibkit sample-data [--out sample_data/03_collect] [--seed 7]
@@ -294,6 +294,9 @@ def _configure_report(p: argparse.ArgumentParser) -> None:
     _configure_cell(p)
     p.add_argument("--out", metavar="FILE", help="PDF to write (default CELL/report/report.pdf)")
     p.add_argument("--date", help="date of the run shown in the report, YYYY-MM-DD (default today)")
+    p.add_argument("--customer", help="customer on the first page (default: cell.yaml site)")
+    p.add_argument("--serial", help="robot serial number (default: cell.yaml site)")
+    p.add_argument("--operator", help="commissioning engineer (default: cell.yaml site)")
 
 
 @subcommand("report", "build the PDF report of a cell", _configure_report)
@@ -301,7 +304,8 @@ def _report(args: argparse.Namespace) -> int:
     from calibkit.cell import Cell
     from calibkit.report import build_report
 
-    print(build_report(Cell.open(args.cell), output=args.out, date=args.date))
+    site = {"customer": args.customer, "robot_serial": args.serial, "operator": args.operator}
+    print(build_report(Cell.open(args.cell), output=args.out, date=args.date, site=site))
     return 0
 
 

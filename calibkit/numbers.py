@@ -8,7 +8,7 @@ dashboard and the notebooks' Accept tables, so that a quantity reads the same ev
     >>> fmt(8.12834, "kg", std=0.0041)
     '8.128\u00a0kg ± 0.004\u00a0kg'
     >>> fmt(12.183, "mm", std=103554.1)   # doctest: +NORMALIZE_WHITESPACE
-    '12\u00a0mm (not determined: uncertainty 1.0e5\u00a0mm, larger than the value)'
+    '12\u00a0mm (not determined: σ 1.0e5\u00a0mm > value)'
 
 Rules
 -----
@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["MINUS", "UNIT_SUFFIXES", "fmt", "split_key", "vector", "limit", "count", "undetermined",
-           "plain"]
+           "plain", "fix_uncertainties"]
 
 #: summary-key suffix -> (unit shown, default decimals)
 UNIT_SUFFIXES = {
@@ -151,9 +151,8 @@ def fmt(value: Any, unit: str | None = None, digits: int | None = None, *,
     if undetermined(s, v):
         # one or two significant digits of the value at most: it is not known better
         shown = _fixed(v, max(0, 1 - math.floor(math.log10(abs(v))))) if v else "0"
-        return (f"{_with_unit(shown, unit)} (not determined: uncertainty "
-                f"{_with_unit(_sci(s) if s >= 1e4 or s < 1e-3 else _fixed(s, _std_decimals(s)), unit)}"
-                ", larger than the value)")
+        sig = _sci(s) if s >= 1e4 or s < 1e-3 else _fixed(s, _std_decimals(s))
+        return f"{_with_unit(shown, unit)} (not determined: σ {_with_unit(sig, unit)} > value)"
     d = _std_decimals(s)
     if d < 0:  # uncertainty of tens or more: round to that place, print no decimals
         q = 10.0 ** (-d)
@@ -199,6 +198,29 @@ def split_key(key: str) -> tuple[str, str | None, int | None]:
         unit, digits = UNIT_SUFFIXES[suffix]
         return head.replace("_", " "), unit, digits
     return key.replace("_", " "), None, None
+
+
+_NUM = r"[+\-\u2212]?\d+(?:\.\d+)?"
+_PM_TEXT = None
+
+
+def fix_uncertainties(text: str) -> str:
+    """Rewrite every "value unit ± std unit" in free text whose std is at least the value with
+    :func:`fmt`'s "not determined" flag (for messages written by step code)."""
+    import re
+
+    global _PM_TEXT
+    if _PM_TEXT is None:
+        _PM_TEXT = re.compile(rf"({_NUM})\s?(°|[a-zµ°·²]+)?\s*±\s*({_NUM})\s?(°|[a-zµ°·²]+)?")
+
+    def sub(m):
+        v, s = float(m.group(1).replace(MINUS, "-")), float(m.group(3).replace(MINUS, "-"))
+        unit = m.group(2) or m.group(4)
+        if s > 0 and s >= abs(v) and (m.group(4) in (None, unit)):
+            return fmt(v, unit, std=s)
+        return m.group(0)
+
+    return _PM_TEXT.sub(sub, text)
 
 
 def plain(text: str) -> str:

@@ -25,16 +25,14 @@ Summary keys carry their unit as a suffix (``rms_mm``, ``max_zero_error_deg``, `
 
 from __future__ import annotations
 
-import math
 import re
 from typing import Any, Callable, Iterable, Sequence
 
-import numpy as np
 
 SectionFn = Callable[[Any, Any], str]
 SECTIONS: dict[str, SectionFn] = {}
 
-from calibkit.numbers import MINUS, UNIT_SUFFIXES, fmt, split_key, vector  # noqa: E402,F401
+from calibkit.numbers import MINUS, UNIT_SUFFIXES, fix_uncertainties, fmt, split_key, vector  # noqa: E402,F401,E501
 
 # Markup-significant characters of typst (escaping any other ASCII punctuation is harmless too).
 _SPECIAL = set("\\#$*_@<>`[]~/\"'=-+.")
@@ -63,10 +61,14 @@ def escape(text: Any) -> Markup:
 
     Backslash-escapes ``\\ # $ * _ @ < > ` [ ] ~ / " ' = - + .`` (so no heading, list, label,
     math, comment, smart quote or dash shorthand is triggered) and turns newlines into line breaks.
+    A "value ± uncertainty" whose uncertainty is at least the value is rewritten as
+    :func:`calibkit.numbers.fix_uncertainties` flags it.
     """
     if isinstance(text, Markup):
         return text
     s = str(text).replace("\r\n", "\n").replace("\r", "\n")
+    if "±" in s:  # a message from step code: an uncertainty larger than its value is flagged
+        s = fix_uncertainties(s)
     out = []
     for ch in s:
         if ch in _SPECIAL:

@@ -7,7 +7,6 @@ import importlib
 import importlib.metadata
 import os
 import pkgutil
-import platform
 from pathlib import Path
 
 from calibkit.cell import STEP_TITLES, Cell, atomic_write_bytes
@@ -22,7 +21,7 @@ def load_section_modules() -> None:
     import calibkit.report as pkg
 
     for info in pkgutil.iter_modules(pkg.__path__):
-        if info.name != "builder":
+        if info.name not in ("builder", "summary", "provenance", "check"):
             importlib.import_module(f"calibkit.report.{info.name}")
 
 
@@ -44,32 +43,6 @@ def _robot_text(cell: Cell) -> str:
     return text
 
 
-def _cover(cell: Cell, date: str, version: str) -> str:
-    from calibkit.report import escape, typst_str
-
-    site = cell.config.get("site") or {}
-    fields = [("Customer", site.get("customer")), ("Robot serial number", site.get("robot_serial")),
-              ("Operator", site.get("operator"))]
-    seed = cell.virtual_seed
-    kind = "real cell" if seed is None else f"virtual cell (calibkit.sim, seed {seed})"
-    farg = ", ".join(f"({typst_str(k)}, {f'[{escape(v)}]' if v else 'none'})" for k, v in fields)
-    return (f"#cover(title: [Robot calibration report], name: [{escape(cell.name)}], "
-            f"robot: [{escape(_robot_text(cell))}], kind: [{escape(kind)}], "
-            f"date: [{escape(date)}], "
-            f"version: [{escape(version)}], fields: ({farg},))\n")
-
-
-def _summary(rows) -> str:
-    from calibkit.report import escape, headline, typst_str
-
-    items = []
-    for r in rows:
-        line = headline(r.summary) if r.state != "not run" else ""
-        items.append(f"([{escape(r.step)}], [{escape(STEP_TITLES[r.step])}], {typst_str(r.state)}, "
-                     f"[{escape(line)}])")
-    return "= Summary\n#summary-table((\n  " + ",\n  ".join(items) + ",\n))\n"
-
-
 def _section(cell: Cell, row) -> str:
     from calibkit.report import escape, section_for, typst_str
 
@@ -88,12 +61,11 @@ def _section(cell: Cell, row) -> str:
             f"state: {typst_str(row.state)}, reason: {reason}, meta: {meta})[\n{body}\n]\n")
 
 
-def _checklists(cell: Cell, rows) -> str:
-    """Who ticked each manual checklist item: the engineer, a headless script (said so), or
-    the operator's confirmation of a safety item for a headless run."""
+def checklist_rows(cell: Cell, rows) -> list[tuple[str, str, str, str]]:
+    """(step, item, who ticked it, when) of every ticked manual checklist item: the engineer,
+    a headless script (said so), or the operator's confirmation of a safety item for a
+    headless run."""
     import json
-
-    from calibkit.report import table
 
     out = []
     for r in rows:
@@ -112,6 +84,14 @@ def _checklists(cell: Cell, rows) -> str:
                    f"{by.split(':', 1)[1] or 'the operator'}, confirmed for a headless run"
                    if by.startswith("operator:") else by or "?")
             out.append((r.step, key.replace("_", " "), who, str(rec.get("time", ""))[:16]))
+    return out
+
+
+def _checklists(cell: Cell, rows) -> str:
+    """The table of who ticked each manual checklist item (:func:`checklist_rows`)."""
+    from calibkit.report import table
+
+    out = checklist_rows(cell, rows)
     if not out:
         return ""
     n_script = sum(1 for o in out if o[2].startswith("a script"))
@@ -122,57 +102,15 @@ def _checklists(cell: Cell, rows) -> str:
                     columns="(auto, 1fr, auto, auto)"))
 
 
-def _provenance(cell: Cell, rows, version: str) -> str:
-    from calibkit.report import code, table
+def report_source(cell: Cell, date: _dt.date, site: dict | None = None) -> tuple[str, dict]:
+    """The complete typst source of the report (template + content), for ``root`` = cell folder,
+    and the provenance record (full hashes) for the sidecar.
 
-    out = ["#pagebreak(weak: true)\n= Provenance\n", "== Software\n",
-           table(["Package", "Version"],
-                 [("calibkit", version), ("python", platform.python_version())]
-                 + [(d, _version(d)) for d in _SOFTWARE], columns="(auto, auto)"),
-           "== Robot model\n",
-           table(["Source", "sha256 of spec and file"],
-                 [(_robot_text(cell), code(cell.model_sha256()))], columns="(auto, 1fr)"),
-           "== Raw data as received\n"]
-    names = cell.raw_names()
-    if names:
-        info = [(n, cell.raw_info(n)) for n in names]
-        out.append(table(["File", "Bytes", "sha256", "Source"],
-                         [(n, str(i.get("size", "")), code(i.get("sha256", "")),
-                           i.get("source", "")) for n, i in info],
-                         columns="(auto, auto, auto, 1fr)"))
-    else:
-        out.append("_No raw files are stored in this cell._\n")
-    out.append("== Step results\n")
-    res_rows, used_rows = [], []
-    for r in rows:
-        if r.state == "not run":
-            continue
-        try:
-            res = cell.read_result(r.step)
-        except CellError:
-            res_rows.append((r.step, r.state, "–", "unreadable"))
-            continue
-        prov = res.provenance
-        res_rows.append((r.step, r.state, str(prov.get("created", ""))[:10], code(res.sha256)))
-        used_rows += [(r.step, f"step {u}", code(h))
-                      for u, h in (prov.get("upstream") or {}).items()]
-        used_rows += [(r.step, f"raw {n}", code(h))
-                      for n, h in (prov.get("inputs") or {}).items()]
-    if res_rows:
-        out.append(table(["Step", "State", "Recorded", "result.json sha256"], res_rows,
-                         columns="(auto, auto, auto, 1fr)"))
-    else:
-        out.append("_No step has been run._\n")
-    if used_rows:
-        out.append("== What each result was computed from\n")
-        out.append(table(["Step", "Used", "sha256 when used"], used_rows,
-                         columns="(auto, auto, 1fr)"))
-    return "\n".join(out)
-
-
-def report_source(cell: Cell, date: _dt.date) -> str:
-    """The complete typst source of the report (template + content), for ``root`` = cell folder."""
+    ``site``: customer / robot_serial / operator overriding ``cell.yaml`` ``site:`` (None keeps
+    the cell's)."""
     from calibkit.report import escape, typst_str
+    from calibkit.report.provenance import provenance_appendix, provenance_record
+    from calibkit.report.summary import summary_page
 
     import calibkit
 
@@ -180,20 +118,20 @@ def report_source(cell: Cell, date: _dt.date) -> str:
     version = calibkit.__version__
     day = date.isoformat()
     rows = cell.status()
+    who = {**cell.site, **{k: v for k, v in (site or {}).items() if v}}
+    record = provenance_record(cell, rows, version, _robot_text(cell))
     parts = [TEMPLATE.read_text(encoding="utf-8"),
              f"#show: report-setup.with(title: {typst_str('Calibration report ' + cell.name)}, "
              f"footer-text: [{escape(cell.name)} -- calibration report -- {escape(day)}])\n",
-             _cover(cell, day, version), _summary(rows)]
-    if cell.next_step() is not None:
-        parts.append(f"Next: {escape(cell.next_action())}\n")
+             summary_page(cell, rows, day, version, who)]
     parts += [_section(cell, r) for r in rows if r.state != "not run"]
     parts.append(_checklists(cell, rows))
-    parts.append(_provenance(cell, rows, version))
-    return "\n".join(parts)
+    parts.append(provenance_appendix(record))
+    return "\n".join(parts), record
 
 
 def build_report(cell: Cell | str | os.PathLike, output: str | os.PathLike | None = None,
-                 date: _dt.date | str | None = None) -> Path:
+                 date: _dt.date | str | None = None, site: dict | None = None) -> Path:
     """Build the PDF report of a cell.
 
     Parameters
@@ -206,11 +144,15 @@ def build_report(cell: Cell | str | os.PathLike, output: str | os.PathLike | Non
     date : datetime.date or ISO str, optional
         Date of the run shown in the report (default: today). Same cell content and date give the
         same PDF, byte for byte.
+    site : dict, optional
+        ``customer``, ``robot_serial``, ``operator`` for the first page, overriding the cell's
+        ``cell.yaml`` ``site:`` (``calibkit report --customer ...``).
 
     Returns
     -------
     Path
-        The PDF, written atomically.
+        The PDF, written atomically; ``provenance.json`` (every file's full sha256) is written
+        beside it.
     """
     import typst
 
@@ -224,7 +166,7 @@ def build_report(cell: Cell | str | os.PathLike, output: str | os.PathLike | Non
         except ValueError:
             raise CalibkitError(f"Invalid report date {date!r}.", fix="use YYYY-MM-DD.") from None
     output = Path(output) if output is not None else cell.path / "report" / "report.pdf"
-    source = report_source(cell, date)
+    source, record = report_source(cell, date, site)
     src_path = output.with_suffix(".typ")
     atomic_write_bytes(src_path, source.encode("utf-8"))
     stamp = int(_dt.datetime(date.year, date.month, date.day, tzinfo=_dt.timezone.utc).timestamp())
@@ -236,4 +178,8 @@ def build_report(cell: Cell | str | os.PathLike, output: str | os.PathLike | Non
                             where=str(src_path),
                             fix="a report section produced invalid markup; check the section "
                                 "of the step named near the error in the source file.") from None
+    import json
+
+    atomic_write_bytes(output.with_name("provenance.json"),
+                       (json.dumps(record, indent=1, sort_keys=True) + "\n").encode("utf-8"))
     return atomic_write_bytes(output, pdf)

@@ -230,9 +230,14 @@ def _param_rows(data: dict):
     rows = []
     for key, (label, unit, scale, digits) in _LABELS.items():
         v, s = values.get(key), std.get(key)
-        rows.append((label, fmt(None if v is None else v * scale, unit, digits),
-                     "–" if s is None else "± " + fmt(s * scale, unit, digits),
-                     status.get(key, "–")))
+        from calibkit.numbers import undetermined
+
+        val = None if v is None else v * scale
+        sd = None if s is None else s * scale
+        st = status.get(key, "–")
+        if undetermined(sd, val) and st == "identified":
+            st = "not determined (σ > value)"
+        rows.append((label, fmt(val, unit, digits, std=sd), st))
     return rows
 
 
@@ -250,8 +255,8 @@ def payload_section(cell, result) -> Markup:
              "model errors).")
     out.append(f"{escape(intro)}\n\n")
     if d.get("params"):
-        out.append(table(["Parameter", "Value", "Uncertainty (1σ)", "Status"], _param_rows(d),
-                         columns="(auto, auto, auto, 1fr)"))
+        out.append(table(["Parameter", "Value ± 1σ", "Status"], _param_rows(d),
+                         columns="(auto, auto, 1fr)"))
     tol = cell.tolerances.get("payload_mass_tol_kg")
     m_std = s.get("mass_std_kg")
     if tol is not None and m_std is not None:

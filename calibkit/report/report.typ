@@ -6,6 +6,15 @@
   "done": rgb("#2e7d32"),
   "stale": rgb("#e65100"),
   "not run": luma(120),
+  "pass": rgb("#2e7d32"),
+  "fail": rgb("#c62828"),
+)
+#let ck-verdict-colors = (
+  "PASS": rgb("#2e7d32"),
+  "FAIL": rgb("#c62828"),
+  "NOT VALIDATED": rgb("#e65100"),
+  "NOT CALIBRATED": rgb("#c62828"),
+  "STALE": rgb("#e65100"),
 )
 
 #let report-setup(title: "", footer-text: "", body) = {
@@ -36,35 +45,46 @@
 }
 
 #let fill-line(value) = if value == none or value == [] {
-  box(width: 1fr, stroke: (bottom: 0.5pt + luma(60)), height: 1.2em)
+  box(width: 1fr, stroke: (bottom: 0.5pt + luma(60)), height: 1.2em)[#text(size: 7pt, fill: luma(130))[not in cell.yaml: fill in]]
 } else { value }
 
-// fields: array of (label, value-or-none); none leaves a line to fill in by hand.
-#let cover(title: [], name: [], robot: [], kind: [], date: [], version: [], fields: ()) = {
-  v(3cm)
-  text(size: 26pt, weight: "bold", fill: ck-accent, title)
-  v(0.4em)
-  text(size: 16pt, name)
-  v(1.5cm)
+#let small(body) = { set text(size: 8.5pt); body }
+
+// The first page. info: array of (label, value-or-none); none leaves a line to fill in by hand.
+#let front-page(title: [], name: [], info: (), verdict: "", why: []) = {
   grid(
-    columns: (4.5cm, 1fr),
-    row-gutter: 0.9em,
-    [*Robot model*], robot,
-    [*Cell*], kind,
-    [*Date of the run*], date,
-    [*calibkit version*], version,
-    ..fields.map(f => ([*#f.at(0)*], fill-line(f.at(1)))).flatten(),
+    columns: (1fr, auto),
+    align: (left + bottom, right + bottom),
+    [#text(size: 20pt, weight: "bold", fill: ck-accent, title) \ #text(size: 13pt, name)],
+    box(inset: 7pt, radius: 3pt, stroke: 1.5pt + ck-verdict-colors.at(verdict, default: black),
+        text(size: 15pt, weight: "bold", fill: ck-verdict-colors.at(verdict, default: black), verdict)),
   )
+  v(0.3em)
+  set text(size: 9pt)
+  grid(
+    columns: (3.2cm, 1fr, 3.2cm, 1fr),
+    row-gutter: 0.55em,
+    column-gutter: 0.4em,
+    ..info.map(f => ([*#f.at(0)*], fill-line(f.at(1)))).flatten(),
+  )
+  v(0.3em)
+  block(width: 100%, inset: 6pt, radius: 2pt,
+        stroke: 1pt + ck-verdict-colors.at(verdict, default: black))[
+    #text(weight: "bold", fill: ck-verdict-colors.at(verdict, default: black), verdict) -- #why]
+}
+
+#let sign-off() = {
+  v(0.8em)
   v(1fr)
-  text(weight: "bold")[Sign-off]
-  v(0.4em)
+  text(weight: "bold", size: 9pt)[Sign-off]
   table(
-    columns: (1fr, 1fr),
-    inset: 8pt,
-    [Calibrated by (name, signature, date)], [Accepted by the customer (name, signature, date)],
-    box(height: 2.2cm), box(height: 2.2cm),
+    columns: (1fr, 1fr, 1fr),
+    inset: 6pt,
+    text(size: 8pt)[Calibrated by: commissioning engineer (name, signature, date)],
+    text(size: 8pt)[Checked by: quality / metrology (name, signature, date)],
+    text(size: 8pt)[Accepted by the customer (name, signature, date)],
+    box(height: 1.6cm), box(height: 1.6cm), box(height: 1.6cm),
   )
-  pagebreak()
 }
 
 #let state-label(state) = text(

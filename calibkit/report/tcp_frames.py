@@ -87,7 +87,7 @@ def tcp_frames_section(cell, result) -> str:
         crow.append(["rotate about the identified TCP: tip sweep", fmt(s["sweep_mm"], "mm")])
     if s.get("sweep_wrong_tcp_mm") is not None:
         wrong = (d.get("sweep_wrong") or {}).get("tcp_offset_mm")
-        crow.append(["… with a deliberately wrong TCP"
+        crow.append(["rotate about a deliberately wrong TCP: tip sweep"
                      + (f" ({fmt(wrong, 'mm')} off)" if wrong is not None else ""),
                      fmt(s["sweep_wrong_tcp_mm"], "mm")])
     cad = d.get("cad_check")

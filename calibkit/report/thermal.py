@@ -21,8 +21,8 @@ def warmup_section(cell, result) -> str:
         ["Series length", fmt(s.get("series_length_min"), "min")],
         ["Total drift over the series", fmt(s.get("total_drift_mm"), "mm")],
         ["Model chosen (by residuals)", _MODEL_NAMES.get(s.get("model"), s.get("model"))],
-        ["Time constant τ", f"{fmt(s.get('time_constant_min'), 'min')} ± "
-                            f"{fmt(s.get('time_constant_std_min'), 'min')}"],
+        ["Time constant τ", fmt(s.get("time_constant_min"), "min",
+                                std=s.get("time_constant_std_min"))],
         ["Remaining drift", f"{fmt(s.get('remaining_drift_mm'), 'mm')} (tolerance "
                             f"{fmt(s.get('drift_tol_mm'), 'mm')})"],
         ["Drift rate", f"{fmt(s.get('drift_rate_per_min_mm'), 'mm', 4)}/min (tolerance "
@@ -40,10 +40,12 @@ def warmup_section(cell, result) -> str:
                            "chosen" if m["chosen"] else ""] for m in models]))
     per_axis = d.get("per_axis") or []
     if per_axis:
-        out.append(table(["Pose", "Axis", "Amplitude", "τ (own fit)", "RMS"],
+        out.append("Per pose and axis (an uncertainty larger than its value means the series "
+                   "does not determine that axis's drift: it barely moved):\n")
+        out.append(table(["Pose", "Axis", "Amplitude ± 1σ", "τ (own fit) ± 1σ", "RMS"],
                          [[str(r["pose"]), r["axis"],
-                           f"{fmt(r['amplitude_mm'], 'mm')} ± {fmt(r['amplitude_std_mm'], 'mm')}",
-                           f"{fmt(r['tau_min'], 'min')} ± {fmt(r['tau_std_min'], 'min')}",
+                           fmt(r["amplitude_mm"], "mm", std=r.get("amplitude_std_mm")),
+                           fmt(r["tau_min"], "min", std=r.get("tau_std_min")),
                            fmt(r["rms_um"], "µm")] for r in per_axis]))
     out.append(image(cell, "02_warmup", "drift.png", width="95%"))
     out.append(verdict(bool(s.get("warm")), "robot warm" if s.get("warm") else "robot not warm"))
