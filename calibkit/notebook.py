@@ -166,6 +166,52 @@ def status_table(cell):
     return pd.DataFrame(rows).set_index("step")
 
 
+#: Readable names of summary keys in :func:`result_table` (others: the key humanised).
+RESULT_LABELS = {
+    "level": "level chosen", "n_params": "parameters estimated",
+    "condition_number": "condition number", "train_rms_mm": "fit residual (RMS)",
+    "validation_rms_mm": "hold-out error (RMS)", "validation_mean_mm": "hold-out error (mean)",
+    "validation_max_mm": "hold-out error (largest)",
+    "nominal_validation_rms_mm": "hold-out error of the nominal model (RMS)",
+    "nominal_validation_mean_mm": "hold-out error of the nominal model (mean)",
+    "forecast_validation_rms_mm": "forecast hold-out error (RMS)",
+    "accuracy_goal_mm": "accuracy goal (mean)", "meets_goal": "goal met",
+    "n_train": "training poses", "n_validation": "hold-out poses",
+    "excluded_train": "training poses excluded", "excluded_validation": "hold-out poses excluded",
+}
+
+
+def result_table(cell, step: str):
+    """The accepted result of ``step`` as a short table with units (what Accept shows).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``quantity`` (readable names, :data:`RESULT_LABELS`), column ``value``: each
+        number of the step's summary formatted by :func:`calibkit.numbers.fmt` with its unit;
+        ``attrs["headline"]``: the step's one-sentence headline.
+    """
+    import pandas as pd
+
+    from calibkit.headlines import headline
+    from calibkit.numbers import fmt, limit, plain, split_key
+
+    summary = cell.read_result(step).summary
+    rows = []
+    for key, v in summary.items():
+        if v is None or isinstance(v, (list, dict)) or (isinstance(v, str) and len(v) > 60):
+            continue  # long explanations and vectors stay in the report
+        label, unit, digits = split_key(key)
+        if "goal" in key or "tol" in key:
+            text = limit(v, unit)
+        else:
+            text = fmt(v, unit, 1 if key.startswith("condition") else digits)
+        rows.append({"quantity": RESULT_LABELS.get(key, label), "value": plain(text)})
+    df = pd.DataFrame(rows).set_index("quantity")
+    df.attrs["headline"] = plain(headline(step, summary))
+    return df
+
+
 # --------------------------------------------------------------------------- hygiene
 
 

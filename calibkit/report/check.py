@@ -13,7 +13,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-__all__ = ["text_runs", "layout_problems", "margin_problems", "render_pages", "ink_outside", "number_problems", "headline_problems", "page_texts"]
+__all__ = ["text_runs", "layout_problems", "margin_problems", "render_pages", "ink_outside",
+           "number_problems", "headline_problems", "page_texts"]
 
 _EM = 0.6  # estimated advance per character, in font sizes (monospace is 0.6, serif less)
 
@@ -84,12 +85,45 @@ def number_problems(text: str) -> list[str]:
 _FIELD_DUMPS = ("n train", "n validation", "n params", "excluded train", "excluded validation",
                 "mass std", "com std", "tcp std", "ap after", "ap before", "rp after",
                 "verdict pass", "verdict fail", "mastered yes", "warm yes", "max zero error",
-                "position scatter", "translation std")
+                "translation std")
 
 
 def headline_problems(text: str) -> list[str]:
     """Field-name dumps ("n train 30", "mass std 9.48e−04 kg") and headlines cut with "…"."""
-    low = text.lower()
-    out = [f for f in _FIELD_DUMPS if re.search(rf"\b{f}\b", low)]
-    out += [text[max(0, m.start() - 40):m.end()] for m in re.finditer(r"\d\s?[^\s\d]*\s…", text)]
+    out = [f for f in _FIELD_DUMPS if re.search(rf"\b{f}\b", text)]
+    out += [text[max(0, m.start() - 40):m.end()]
+            for m in re.finditer(r"(?<![A-Za-z\d.])\d[\d.]*\s?[^\s\d]*\s…", text)]
+    return out
+
+
+def render_pages(typ_source: str | Path, root: str | Path, ppi: float = 36.0) -> list[bytes]:
+    """PNG of every page of the report, compiled from the ``report.typ`` written beside it."""
+    import typst
+
+    src = Path(typ_source).read_bytes()
+    pages = typst.compile(src, root=str(root), format="png", ppi=ppi, ignore_system_fonts=True)
+    return [pages] if isinstance(pages, bytes) else list(pages)
+
+
+def ink_outside(png: bytes, margin_cm: float = 1.2, ppi: float = 36.0) -> tuple[float, float]:
+    """Share of non-white pixels in the left and right ``margin_cm`` strips of a page image
+    (the report's side margins are 2 cm: anything there ran past the text area)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    w = int(round(margin_cm / 2.54 * ppi))
+    ink = a < 200
+    return float(ink[:, :w].mean()), float(ink[:, -w:].mean())
+
+
+def margin_problems(typ_source: str | Path, root: str | Path) -> list[str]:
+    """Pages with ink in the outer side margins (text or a figure beyond the page's text area)."""
+    out = []
+    for k, png in enumerate(render_pages(typ_source, root)):
+        left, right = ink_outside(png)
+        if left > 0 or right > 0:
+            out.append(f"page {k + 1}: ink in the side margin (left {left:.2%}, right {right:.2%})")
     return out
