@@ -202,7 +202,7 @@ def result_table(cell, step: str):
         if v is None or isinstance(v, (list, dict)) or (isinstance(v, str) and len(v) > 60):
             continue  # long explanations and vectors stay in the report
         label, unit, digits = split_key(key)
-        if "goal" in key or "tol" in key:
+        if ("goal" in key or "tol" in key) and not isinstance(v, bool):
             text = limit(v, unit)
         else:
             text = fmt(v, unit, 1 if key.startswith("condition") else digits)

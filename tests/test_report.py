@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 import re
 
 import pytest
@@ -66,7 +67,9 @@ def test_summary_keys_carry_units():
     """A summary key's suffix selects unit and decimals for its label/value pair."""
     assert report.format_summary_item("holdout_rms_mm", 0.05129) == ("holdout rms", "0.051\u00a0mm")
     assert report.format_summary_item("n_poses", 64) == ("n poses", "64")
-    assert report.headline({"a_mm": 1.0, "b_deg": 0.5}) == "a 1.000\u00a0mm, b 0.5000°"
+    assert report.headline({"a_mm": 1.0, "b_deg": 0.5}) == "a 1.000\u00a0mm; b 0.5000°"
+    assert report.headline({"a_mm": 1.0, "b": 2, "c": 3, "d": 4}, n=2) == \
+        "a 1.000\u00a0mm; b 2 (and 2 more in its section)"
 
 
 def test_escape_backslashes_every_special_character():
@@ -107,12 +110,26 @@ def test_report_contains_cell_numbers_and_names(cell):
     assert "0.042 mm" in text and "\u22123.4 µm" in text
 
 
-def test_report_provenance_lists_hashes(cell):
-    """The appendix lists raw file and step result sha256s in full."""
-    text = _text(build_report(cell, date=DAY))
-    assert cell.raw_sha256("tracker/run1.csv") in text
-    assert cell.read_result("04_identify").sha256 in text
-    assert "Leica AT960 export" in text
+def test_report_provenance_lists_each_file_once_with_short_hashes(cell):
+    """The appendix is one table: each file once with its first 12 hex digits; the full
+    hashes are in report/provenance.json beside the PDF."""
+    pdf = build_report(cell, date=DAY)
+    text = _text(pdf).replace("\u200b", "")
+    appendix = text[text.index("Appendix: provenance"):]
+    raw, res = cell.raw_sha256("tracker/run1.csv"), cell.read_result("04_identify").sha256
+    assert raw[:12] in appendix and res[:12] in appendix
+    assert raw not in text and res not in text  # never the full 64 digits in the PDF
+    assert appendix.count("raw/tracker/run1.csv") == 1
+    assert appendix.count("steps/04_identify/result.json") == 1
+    assert "Leica AT960 export" in appendix
+    side = json.loads((pdf.parent / "provenance.json").read_text())
+    files = {f["path"]: f for f in side["files"]}
+    assert files["raw/tracker/run1.csv"]["sha256"] == raw
+    assert files["raw/tracker/run1.csv"]["used_by"] == ["04_identify"]
+    assert files["steps/04_identify/result.json"]["sha256"] == res
+    assert side["results"]["04_identify"]["upstream"]["03_collect"] == \
+        cell.read_result("03_collect").sha256
+    assert len(files) == len(side["files"])  # each file once
 
 
 def test_report_body_has_date_but_no_time(cell):
@@ -170,3 +187,166 @@ def test_report_of_empty_cell(tmp_path):
     c = Cell.create(tmp_path / "empty", robot="ur10e")
     text = _text(build_report(c, date="2025-01-02"))
     assert "No step has been run" in text and "real cell" in text and "NOT RUN" in text
+
+
+# ---- numbers, headlines, the first page, layout (issue 19) ------------------------------------
+from calibkit import headlines, numbers  # noqa: E402
+from calibkit.report import check  # noqa: E402
+
+
+def test_fmt_with_uncertainty_rounds_to_its_digits_and_flags_undetermined():
+    """± only with a meaningful σ, digits from the σ; σ > value flagged, never ±103554 mm."""
+    f = lambda *a, **k: numbers.plain(fmt(*a, **k))  # noqa: E731
+    assert f(8.12834, "kg", std=0.0041) == "8.128 kg ± 0.004 kg"
+    assert f(8.12834, "kg", std=0.0018) == "8.1283 kg ± 0.0018 kg"   # leading 1: two digits
+    assert f(1234.5, "mm", std=43.0) == "1230 mm ± 40 mm"
+    assert f(3.2, "min", std=0.96) == "3.2 min ± 1.0 min"              # 0.96 rounds up a decade
+    assert f(0.04213, "mm", std=None) == "0.042 mm" == f(0.04213, "mm", std=float("nan"))
+    assert f(0.04213, "mm", std=0.0) == "0.042 mm"
+    flagged = f(12.183, "mm", std=103554.118)
+    assert flagged == "12 mm (not determined: σ 1.0e5 mm > value)"
+    assert "103554" not in flagged and "±" not in flagged
+    assert numbers.undetermined(0.0277, -0.0218) and not numbers.undetermined(0.01, 0.5)
+    fixed = numbers.plain(numbers.fix_uncertainties("θ off by -0.0218° ± 0.0277° (0.4 mm); "
+                                                    "axis offset 0.93 ± 0.18 mm"))
+    assert fixed == "θ off by -0.022° (not determined: σ 0.028° > value) (0.4 mm); " \
+                    "axis offset 0.93 ± 0.18 mm"
+    assert numbers.plain(numbers.vector([-16.27, 29.71, 85.0], "mm", 1)) == \
+        "(-16.3, 29.7, 85.0) mm"
+    assert numbers.limit(0.2, "mm") == "0.2\u00a0mm"
+
+
+def test_headlines_are_sentences_with_units():
+    """Each step's headline is a sentence from its summary (known answers), no field names."""
+    h = lambda step, s: numbers.plain(headlines.headline(step, s))  # noqa: E731
+    assert h("03_collect", {"n_train": 30, "excluded_train": 0, "n_validation": 100,
+                            "excluded_validation": 0}) == \
+        "30 training poses, 100 hold-out poses, none excluded"
+    assert h("06_payload", {"mass_kg": 8.12834, "mass_std_kg": 0.0041,
+                            "com_mm": [-16.27, 29.71, 84.99], "com_std_mm": [0.05, 0.06, 0.3]}) \
+        == "payload 8.128 kg ± 0.004 kg, COM (-16.3, 29.7, 85.0) mm"
+    assert h("04_identify", {"level": "full", "n_params": 24, "validation_mean_mm": 0.0172,
+                             "nominal_validation_mean_mm": 0.788, "accuracy_goal_mm": 0.2}) == \
+        "hold-out mean error 0.788 mm → 0.017 mm (goal 0.2 mm); level full, 24 parameters"
+    assert h("08_validate", {"mean_error_before_mm": 0.904, "mean_error_after_mm": 0.0205,
+                             "accuracy_goal_mm": 0.2, "rp_after_mm": 0.0326,
+                             "repeatability_goal_mm": 0.05}) == \
+        "ISO 9283 mean position error 0.904 mm → 0.021 mm (goal 0.2 mm); repeatability " \
+        "0.033 mm (goal 0.05 mm)"
+    assert h("02_warmup", {"time_to_warm_min": 66.2, "remaining_drift_mm": 0.0028,
+                           "drift_tol_mm": 0.025, "time_constant_min": 38.08,
+                           "time_constant_std_min": 3.55}) == \
+        "warm 66 min after a cold start, 0.003 mm of drift still to come (tolerance " \
+        "0.025 mm); time constant 38 min ± 4 min"
+    for text in (h("03_collect", {"n_train": 30, "n_validation": 5}),
+                 h("06_payload", {"mass_kg": 8.1, "mass_std_kg": 9.48e-4})):
+        assert not check.headline_problems(text), text
+
+
+IDENT = {"level": "full+compliance", "n_params": 28, "condition_number": 16.5,
+         "train_rms_mm": 0.016, "validation_rms_mm": 0.023, "validation_mean_mm": 0.0211,
+         "validation_max_mm": 0.050, "nominal_validation_rms_mm": 1.273,
+         "nominal_validation_mean_mm": 1.221, "accuracy_goal_mm": 0.2, "meets_goal": True}
+
+
+@pytest.fixture
+def real_cell(tmp_path):
+    """A real cell (no virtual seed) where only collect and identify ran, as `calibkit run
+    --step collect/identify` leaves it: a goal typed in, a calibrated URDF exported."""
+    c = Cell.create(tmp_path / "line7", robot="ur10e")
+    c.store_raw("03_collect/measurements/fit.csv", b"q1,x\n0,1\n", source="tracker export")
+    c.write_result("03_collect", {"n_train": 30, "excluded_train": 0, "n_validation": 100,
+                                  "excluded_validation": 0},
+                   inputs=["03_collect/measurements/fit.csv"])
+    c.write_result("04_identify", IDENT, data={"validation": {"n": 100, "rms_mm": 0.023},
+                                               "nominal_validation": {"n": 100, "max_mm": 2.03}},
+                   exports={"calibrated.urdf": b"<robot name='ur10e'/>\n"})
+    return c
+
+
+def test_real_cell_summary_is_not_pass_without_validation(real_cell):
+    """Page 1 of a cell without 08_validate says NOT VALIDATED (not PASS), shows accuracy
+    before → after on the hold-out poses against the goal, what was not done and why, and the
+    calibrated URDF with its short hash."""
+    pdf = build_report(real_cell, date=DAY)
+    page1 = check.page_texts(pdf)[0]
+    assert "NOT VALIDATED" in page1 and "has not been run" in page1
+    assert page1.split("NOT VALIDATED")[0].count("PASS") == 0  # the verdict box is not PASS
+    assert "1.221 mm 0.021 mm 0.2 mm" in numbers.plain(page1)   # before, after, goal
+    assert "100 poses measured but not used to fit" in page1
+    assert "08_validate" in page1 and "Not done" in page1
+    assert "instrument not declared" in page1
+    urdf = real_cell.step_dir("04_identify") / "calibrated.urdf"
+    import hashlib
+
+    assert "steps/04_identify/calibrated.urdf" in page1
+    assert hashlib.sha256(urdf.read_bytes()).hexdigest()[:12] in page1
+    assert "30 training poses, 100 hold-out poses, none excluded" in numbers.plain(page1)
+
+
+def test_summary_pass_only_with_a_passing_validation(real_cell):
+    """With a passing 08_validate the verdict is PASS; a failing one gives FAIL."""
+    from calibkit.report.summary import overall_verdict
+
+    v = {"verdict": "pass", "mean_error_before_mm": 1.2, "mean_error_after_mm": 0.03,
+         "accuracy_goal_mm": 0.2, "meets_accuracy_goal": True, "rp_after_mm": 0.02,
+         "rp_before_mm": 0.02, "repeatability_goal_mm": 0.05, "meets_repeatability_goal": True}
+    real_cell.write_result("08_validate", v)
+    assert overall_verdict(real_cell, real_cell.status())[0] == "PASS"
+    real_cell.write_result("08_validate", {**v, "verdict": "fail"})
+    assert overall_verdict(real_cell, real_cell.status())[0] == "FAIL"
+    page1 = check.page_texts(build_report(real_cell, date=DAY))[0]
+    assert "FAIL" in page1 and "ISO 9283 pose test" in page1
+
+
+def test_site_from_cell_yaml_or_command_line(real_cell):
+    """Customer / serial / operator come from cell.yaml site: or build_report(site=...)."""
+    page1 = check.page_texts(build_report(real_cell, date=DAY))[0]
+    assert "not in cell.yaml: fill in" in page1
+    page1 = check.page_texts(build_report(real_cell, date=DAY, site={
+        "customer": "ACME Gearboxes", "robot_serial": "SN-42", "operator": "J. Smith"}))[0]
+    for w in ("ACME Gearboxes", "SN-42", "J. Smith"):
+        assert w in page1
+
+
+def test_report_pages_fit_and_read_well(real_cell, cell):
+    """No ink in the side margins of any page (nothing beyond the page edge), no field-name
+    headline, no number with an uncertainty larger than itself — real and virtual cell."""
+    real_cell.store_raw("07_handeye/images/a_very_long_image_file_name_from_the_camera_0001.png",
+                        b"x" * 10, source="sample_data/07_handeye/some/deep/folder/of/images")
+    for c in (real_cell, cell):
+        pdf = build_report(c, date=DAY)
+        text = " ".join(check.page_texts(pdf))
+        assert check.margin_problems(pdf.with_suffix(".typ"), c.path) == []
+        assert check.headline_problems(text) == []
+        assert check.number_problems(text) == []
+
+
+def test_layout_check_catches_overflow(tmp_path):
+    """The margin check is not blind: a long unbreakable string past the edge is found."""
+    src = tmp_path / "x.typ"
+    src.write_text('#set page(paper: "a4", margin: 2cm)\n#raw("' + "0123456789abcdef" * 12
+                   + '")\n')
+    assert check.margin_problems(src, tmp_path)
+    assert check.number_problems("x 12.183 mm ± 103554.118 mm") == ["12.183 mm ± 103554.118"]
+
+
+def test_status_headlines_are_sentences(real_cell):
+    """`calibkit status` prints sentences with units, never field names or a cut "…"."""
+    from calibkit.cli import format_status
+
+    text = numbers.plain(format_status(real_cell))
+    assert "30 training poses, 100 hold-out poses, none excluded" in text
+    assert "hold-out mean error 1.221 mm → 0.021 mm (goal 0.2 mm)" in text
+    assert not check.headline_problems(text)
+
+
+def test_result_table_for_accept(real_cell):
+    """Notebook Accept shows a short table with units, not a raw dict."""
+    from calibkit.notebook import result_table
+
+    t = result_table(real_cell, "04_identify")
+    assert t.loc["hold-out error (mean)", "value"] == "0.021 mm"
+    assert t.loc["accuracy goal (mean)", "value"] == "0.2 mm"
+    assert t.loc["goal met", "value"] == "yes"
+    assert "condition_number" not in t.index
