@@ -225,7 +225,9 @@ def selection_figure(res):
     ax.set_ylabel("leave-one-pose-out error\n(relative to frames only)")
     ax.set_title(f"Parameter selection by PRESS on the training poses ({n_kept} model "
                  f"parameters fitted)")
-    ax.legend()
+    from calibkit.plots import legend_beside
+
+    legend_beside(ax)
     fig.tight_layout()
     plt.close(fig)
     return fig
@@ -278,12 +280,14 @@ def error_figure(run_out):
     ax[0].set_xscale("log")
     ax[0].set_xlabel("position error on hold-out poses (mm, log scale)")
     ax[0].set_ylabel("poses")
-    ax[0].legend()
+    from calibkit.plots import legend_beside
+
+    legend_beside(ax[0], "below")
     for k, a in enumerate("xyz"):
         ax[1].plot(e_cal[:, k] * 1e3, ".", label=a)
     ax[1].set_xlabel("hold-out pose")
     ax[1].set_ylabel(f"error per axis, {lv} (mm)")
-    ax[1].legend()
+    legend_beside(ax[1])
     fig.tight_layout()
     plt.close(fig)
     return fig

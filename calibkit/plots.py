@@ -16,3 +16,52 @@ def pyplot(headless: bool = True):
     import matplotlib.pyplot as plt
 
     return plt
+
+
+#: Width of the report's text column (A4, 2 cm margins), inches: figures are drawn at this
+#: width (or a fraction of it) so that their text prints at the size it was drawn.
+A4_TEXT_WIDTH_IN = 6.7
+
+
+def tidy_ticks(ax, n: int = 4) -> None:
+    """At most ``n`` ticks per axis (so tick labels cannot run together), 7-pt labels; for 3-D
+    axes also the z axis."""
+    from matplotlib.ticker import MaxNLocator
+
+    axes = [ax.xaxis, ax.yaxis] + ([ax.zaxis] if hasattr(ax, "zaxis") else [])
+    for a in axes:
+        a.set_major_locator(MaxNLocator(n))
+    ax.tick_params(labelsize=7)
+
+
+def legend_outside(fig, ax=None, ncol: int = 3, fontsize: float = 7) -> None:
+    """One legend for the figure, above the axes (outside the data), from ``ax`` or every axis.
+
+    The figure must use ``layout="constrained"`` so that the legend's space is reserved.
+    """
+    axes = [ax] if ax is not None else fig.axes
+    handles, labels = [], []
+    for a in axes:
+        for h, lab in zip(*a.get_legend_handles_labels()):
+            if lab not in labels and not lab.startswith("_"):
+                handles.append(h)
+                labels.append(lab)
+        if a.get_legend() is not None:
+            a.get_legend().remove()
+    if handles:
+        fig.legend(handles, labels, loc="outside upper center", ncol=min(ncol, len(labels)),
+                   fontsize=fontsize, frameon=False)
+
+
+def legend_beside(ax, where: str = "right", fontsize: float = 7, handles=None, labels=None,
+                  ncol: int = 1):
+    """The axes' legend outside its data: to the right (``where="right"``) or under the x
+    label (``"below"``); ``fig.tight_layout()`` / constrained layout leave room for it."""
+    kw = ({"loc": "upper left", "bbox_to_anchor": (1.02, 1.0)} if where == "right" else
+          {"loc": "upper center", "bbox_to_anchor": (0.5, -0.22), "ncol": max(ncol, 2)})
+    if handles is None:
+        handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    return ax.legend(handles, labels, fontsize=fontsize, frameon=False, borderaxespad=0.0,
+                     **({"ncol": ncol} if where == "right" else {}), **kw)

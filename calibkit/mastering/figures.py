@@ -62,7 +62,9 @@ def plot_circles(cpa: CirclePointResult, path=None):
     ax1.set_xlabel("in-plane u (mm)")
     ax1.set_ylabel("in-plane v (mm)")
     ax1.set_title("sweeps on their fitted circles")
-    ax1.legend(fontsize=7, loc="best")
+    from calibkit.plots import legend_beside
+
+    legend_beside(ax1, "below", ncol=2)
     ax2.set_xlabel("joint travel from mid-sweep (deg)")
     ax2.set_ylabel("residual (µm): radial —, axial ···")
     ax2.set_title(f"circle residuals (tracker σ ≈ {cpa.noise_mm * 1e3:.0f} µm)")

@@ -134,13 +134,18 @@ def code(text: Any) -> Markup:
     return Markup(f"#raw({typst_str(text)})")
 
 
-def image(cell, step: str, filename: str, width: str = "100%") -> Markup:
-    """Markup including the PNG/SVG ``steps/<step>/<filename>`` of ``cell`` (root = cell folder)."""
+def image(cell, step: str, filename: str, width: str = "100%",
+          caption: str | None = None) -> Markup:
+    """A captioned figure: the PNG/SVG ``steps/<step>/<filename>`` of ``cell`` (root = cell
+    folder) at ``width`` of the text column, with ``caption`` (plain text; default: the file
+    name, so that no figure goes uncaptioned)."""
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._\-]*", filename):
         raise ValueError(f"invalid figure file name {filename!r}")
     if not (cell.path / "steps" / step / filename).is_file():
         return Markup(f"_(figure {escape(filename)} is missing)_\n")
-    return Markup(f'#image("/steps/{step}/{filename}", width: {width})\n')
+    cap = escape(caption if caption else f"{step}: {filename}")
+    return Markup(f'#figure(image("/steps/{step}/{filename}", width: {width}), '
+                  f'caption: [{cap}])\n')
 
 
 def verdict(ok: bool, text: Any) -> Markup:

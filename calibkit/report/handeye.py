@@ -109,7 +109,9 @@ def plot_coverage(intrinsics_result, result=None):
                      ha="center", va="bottom")
     ax2.set_xlabel("image")
     ax2.set_ylabel("reprojection RMS (px)")
-    ax2.legend(fontsize=7)
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, ax2, ncol=2)
     ax2.grid(alpha=0.3, axis="y")
     return fig
 
@@ -134,9 +136,13 @@ def plot_methods(result, reference=None):
         axes[2].barh(ok.index, ok["vs_reference_mm"], color=colors)
         axes[2].set_xlabel("|X − truth| (mm)")
         axes[2].set_yticklabels([])
+    from matplotlib.ticker import MaxNLocator
+
     for ax in axes:
         ax.grid(alpha=0.3, axis="x")
         ax.invert_yaxis()
+        ax.xaxis.set_major_locator(MaxNLocator(4))  # tick labels of a narrow panel overlap
+        ax.tick_params(labelsize=7)
     return fig
 
 
@@ -304,7 +310,7 @@ def handeye_section(cell, result) -> str:
             f"robot pose error {fmt(rf.get('robot_sigma_mm'), 'mm')} and "
             f"{fmt(rf.get('robot_sigma_deg'), '°')} per axis (from the robot model's stated "
             "accuracy, widened if the data demand it).") + "\n\n")
-    out.append(image(cell, STEP, "methods.png", width="90%"))
+    out.append(image(cell, STEP, "methods.png", width="90%", caption=FIGURES["methods.png"]))
 
     # ---- diagnostics
     out.append("=== Motion diagnostics and conventions\n")
@@ -359,8 +365,9 @@ def handeye_section(cell, result) -> str:
             out.append(escape(f"View {h['index']} hurts the calibration: {h['why']}.") + "\n\n")
         for w in it.get("warnings") or []:
             out.append(escape(f"Warning: {w}.") + "\n\n")
-        out.append(image(cell, STEP, "coverage.png", width="90%"))
-    out.append(image(cell, STEP, "detections.png", width="100%"))
+        out.append(image(cell, STEP, "coverage.png", width="90%", caption=FIGURES["coverage.png"]))
+    out.append(image(cell, STEP, "detections.png", width="100%",
+                     caption=FIGURES["detections.png"]))
     rec = d.get("next_views") or []
     if rec:
         out.append("=== Next view\n")
@@ -371,7 +378,7 @@ def handeye_section(cell, result) -> str:
                          [[r["candidate"], fmt(r["gain"], None, 3),
                            fmt(r["rotation_std_deg"], "°"), fmt(r["translation_std_mm"], "mm")]
                           for r in rec]))
-    out.append(image(cell, STEP, "scene.png", width="70%"))
+    out.append(image(cell, STEP, "scene.png", width="60%", caption=FIGURES["scene.png"]))
     for w in d.get("warnings") or []:
         out.append(escape(f"Note: {w}.") + "\n\n")
     return Markup("".join(out))

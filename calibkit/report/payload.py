@@ -19,6 +19,13 @@ STEP = "06_payload"
 #: Figure files of the step, as written by :func:`save_figures`.
 FIGURES = {"trajectory": "trajectory.png", "torque_fit": "torque_fit.png",
            "deflection": "deflection.png", "scene": "trajectory_scene.png"}
+#: Captions of the figures in the report.
+CAPTIONS = {"trajectory": "The excitation trajectory: joint positions, velocities and "
+                          "accelerations over time.",
+            "torque_fit": "Measured against predicted payload torques per joint (first 30 s); "
+                          "the residual σ of each joint at its lower right.",
+            "deflection": "Tool sag of the real payload per pose, and what a wrongly declared "
+                          "payload would leave uncompensated."}
 
 
 # ---------------------------------------------------------------------- figures
@@ -52,7 +59,9 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int | None = N
                 ax.axhline(-v, color=line.get_color(), lw=0.6, ls=":")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, axes[0], ncol=6)
     if hasattr(trajectory, "harmonics"):
         axes[-1].set_xlabel(f"time (s), one period of {trajectory.period_s:.3g} s "
                             f"(run {trajectory.periods}×)")
@@ -92,7 +101,9 @@ def plot_torque_fit(result, seconds: float | None = 30.0):
         ax.text(0.995, 0.05, f"residual σ {result.sigma[j]:.3g} N·m", transform=ax.transAxes,
                 ha="right", va="bottom", fontsize=7)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, axes[0], ncol=3)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"Torque fit ({result.method} method)")
     return fig
@@ -109,7 +120,9 @@ def plot_deflection(effect: dict, title: str = "Wrongly declared payload"):
     ax.bar(k + 0.2, effect["error_mm"], 0.4, label="left uncompensated (wrong declaration)")
     ax.set_xlabel("pose")
     ax.set_ylabel("tool position (mm)")
-    ax.legend(fontsize=8)
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, ax, ncol=2)
     ax.grid(alpha=0.3, axis="y")
     ax.set_title(title, fontsize=10)
     return fig
@@ -324,7 +337,7 @@ def payload_section(cell, result) -> Markup:
             f"(compliance: {de.get('compliance_source', 'typical')}).") + "\n\n")
     for key in ("trajectory", "torque_fit", "deflection"):
         if (cell.path / "steps" / STEP / FIGURES[key]).is_file():
-            out.append(image(cell, STEP, FIGURES[key], width="90%"))
+            out.append(image(cell, STEP, FIGURES[key], width="100%", caption=CAPTIONS[key]))
     for w in (d.get("warnings") or [])[:6]:
         out.append(escape("Note: " + w) + "\n\n")
     return Markup("\n".join(out))

@@ -52,7 +52,7 @@ def provenance_record(cell: Cell, rows, version: str, robot_text: str) -> dict:
     files: dict[str, dict] = {}
     for n in cell.raw_names():
         i = cell.raw_info(n)
-        files[f"raw/{n}"] = {"path": f"raw/{n}", "kind": "raw, as received",
+        files[f"raw/{n}"] = {"path": f"raw/{n}", "kind": "raw",
                              "bytes": i.get("size"), "sha256": i.get("sha256"),
                              "source": i.get("source") or "", "used_by": []}
     results = {}
@@ -78,7 +78,7 @@ def provenance_record(cell: Cell, rows, version: str, robot_text: str) -> dict:
             if h is None:
                 h = hashlib.sha256(p.read_bytes()).hexdigest()
             files[rel] = {"path": rel, "kind": "result" if p.name == "result.json" else
-                          f"written by {r.step}" + ("" if p.name in seal else " (not sealed)"),
+                          "sealed" if p.name in seal else "not sealed",
                           "bytes": p.stat().st_size, "sha256": h, "source": "", "used_by": []}
         for name, h in (prov.get("inputs") or {}).items():
             f = files.get(f"raw/{name}")
@@ -104,23 +104,26 @@ def provenance_appendix(record: dict, sidecar_name: str = "provenance.json") -> 
     """Typst markup of the appendix: software, model, then one table of files."""
     sw = record["software"]
     out = ["#pagebreak(weak: true)\n= Appendix: provenance\n",
-           escape(f"Every file of the cell once, with the first {SHORT} hex digits of its sha256; "
+           escape(f"Every file of the cell once, with the first {SHORT} hex digits of its sha256 "
+                  "(raw: as received; sealed: written by its step with result.json, hash in "
+                  "seal.json; not sealed: figures and plans beside the result); "
                   f"the full hashes are in report/{sidecar_name} beside this PDF. Software: "
                   + ", ".join(f"{k} {v}" for k, v in sw.items()) + ". Robot model: "
                   + record["model"]["source"] + ", ") + code(record["model"]["sha256"][:SHORT])
            + ".\n\n"]
     rows = []
     for f in record["files"]:
-        used = ", ".join(dict.fromkeys(f["used_by"])) or "–"
+        used = ", ".join(dict.fromkeys(f["used_by"]))
+        role = f["kind"] + (f"; used by {used}" if used else "")
         name = escape(_breakable(f["path"]))
         if f["source"]:
             name = Markup(f"{name} #text(fill: luma(90))[(from {escape(_breakable(f['source']))})]")
         rows.append((name, str(f["bytes"] if f["bytes"] is not None else "–"),
-                     code((f["sha256"] or "–")[:SHORT]), f["kind"], used))
+                     code((f["sha256"] or "–")[:SHORT]), _breakable(role)))
     if rows:
-        out.append("#text(size: 7.5pt)[" + table(
-            ["File", "Bytes", "sha256", "What", "Used by"], rows,
-            columns="(1fr, auto, auto, auto, auto)") + "]\n")
+        out.append("#[#set text(size: 7.5pt)\n#set table(inset: (x: 3pt, y: 2.5pt))\n" + table(
+            ["File", "Bytes", "sha256", "Role"], rows,
+            columns="(2.2fr, auto, auto, 1fr)") + "]\n")
     else:
         out.append("_No file is stored in this cell yet._\n")
     if not record["results"]:

@@ -41,6 +41,9 @@
   show raw: set text(font: "DejaVu Sans Mono", size: 7pt)
   set table(stroke: 0.5pt + luma(170), inset: (x: 5pt, y: 4pt))
   show table.cell.where(y: 0): set text(weight: "bold")
+  show table: set text(size: 9pt)
+  show figure.caption: set text(size: 8.5pt)
+  show figure: set block(above: 1em, below: 1.2em)
   body
 }
 
@@ -115,7 +118,8 @@
   body
 }
 
-#let verdict(ok, body) = text(
+// one verdict per block: two verdicts never run together on one line
+#let verdict(ok, body) = block(above: 0.7em, below: 0.7em, text(
   weight: "bold",
   fill: if ok { ck-state-colors.at("done") } else { rgb("#c62828") },
-)[#if ok [PASS] else [FAIL] -- #body]
+)[#if ok [PASS] else [FAIL] -- #body])

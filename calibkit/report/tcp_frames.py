@@ -78,7 +78,8 @@ def tcp_frames_section(cell, result) -> str:
     if "touches" in v:
         out.append(verdict(v["touches"], "touch set: "
                            + ("no warnings" if v["touches"] else "see the warnings below")))
-    out.append(image(cell, STEP, "touches.png", width="70%"))
+    out.append(image(cell, STEP, "touches.png", width="60%",
+                     caption="The touches: robot at each touch pose, the TCP frames and the residual of each touch from the fixed point (magnified)."))
 
     # ---- checks
     out.append("=== Checks\n")
@@ -112,7 +113,8 @@ def tcp_frames_section(cell, result) -> str:
     if cad:
         out.append(verdict(bool(cad.get("ok")), f"CAD TCP touch-check (tolerance "
                            f"{fmt(cad.get('tol_mm'), 'mm')})"))
-    out.append(image(cell, STEP, "sweep.png", width="60%"))
+    out.append(image(cell, STEP, "sweep.png", width="80%",
+                     caption="Rotate-about-TCP check: tip positions about their mean from above (x–y) and the side (x–z), with the identified TCP and a deliberately wrong one."))
 
     # ---- frames
     frames = d.get("frames") or {}
@@ -218,7 +220,7 @@ def sweep_figure(sweep: dict, sweep_wrong: dict | None = None, title: str = "Rot
     import numpy as np
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, 3.2), dpi=120)
+    fig = Figure(figsize=(7.0, 3.4), dpi=120, layout="constrained")
     axs = fig.subplots(1, 2)
     sets = [("identified TCP", sweep, "#2ca02c")]
     if sweep_wrong is not None:
@@ -234,9 +236,12 @@ def sweep_figure(sweep: dict, sweep_wrong: dict | None = None, title: str = "Rot
     for ax in axs:
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=7, loc="best")
+    from calibkit.plots import legend_outside, tidy_ticks
+
+    for ax in axs:
+        tidy_ticks(ax, 5)
     fig.suptitle(f"{title}: tip positions about their mean", fontsize=9)
-    fig.tight_layout()
+    legend_outside(fig, axs[0], ncol=2)
     return fig
 
 

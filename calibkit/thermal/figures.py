@@ -52,7 +52,9 @@ def plot_drift(a: WarmupAnalysis, path=None):
     ax1.set_ylabel("displacement from first sample (mm)")
     tau = (f"τ = {a.tau_min:.1f} ± {a.tau_std_min:.1f} min" if a.shared is not None else "")
     ax1.set_title(f"drift per tracker axis, first-order fit {tau}")
-    ax1.legend(fontsize=8)
+    from calibkit.plots import legend_beside
+
+    legend_beside(ax1, "below", ncol=3)
     ax2.set_xlabel("time (min)")
     ax2.set_ylabel("|displacement| (mm)")
     ax2.set_title(f"{'warm' if a.warm else 'not warm'}: remaining {a.remaining_mm:.4f} mm, "
@@ -63,7 +65,7 @@ def plot_drift(a: WarmupAnalysis, path=None):
         ax3.plot((tt.index.to_numpy() - a.t_start_s) / 60, tt.to_numpy(), color="tab:orange",
                  lw=0.8, alpha=0.8)
         ax3.set_ylabel("temperature (°C)", color="tab:orange")
-    ax2.legend(fontsize=8, loc="lower right")
+    legend_beside(ax2, "below", ncol=3)
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=130)

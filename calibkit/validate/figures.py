@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit import iso9283
+from calibkit.plots import legend_beside
 from calibkit.validate.cube import CubePlan
 from calibkit.validate.result import ValidationRun
 
@@ -119,7 +120,7 @@ def plot_before_after(table: pd.DataFrame):
         ax.set_xticks(x, [s.replace(", ", "\n") for s in table.index], fontsize=7)
         ax.set_ylabel("mm")
         ax.set_title(title, fontsize=9)
-    ax1.legend(fontsize=8)
+    legend_beside(ax2)
     fig.tight_layout()
     return fig
 
@@ -151,7 +152,7 @@ def plot_settling(settling: dict):
     ax.set_xlabel("time after the in-position instant [s]")
     ax.set_ylabel("distance from attained pose [mm]")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    legend_beside(ax, "below")
     ax.set_title("Pose stabilisation (virtual-cell settling scenario)", fontsize=9)
     fig.tight_layout()
     return fig
@@ -171,7 +172,7 @@ def plot_drift(drifts: dict):
     for ax in (ax1, ax2):
         ax.set_xlabel("time from cold [h]")
         ax.set_ylabel("mm")
-    ax1.legend(fontsize=7)
+    legend_beside(ax2)
     fig.tight_layout()
     return fig
 

@@ -51,6 +51,9 @@ class _Snapshot:
             ax.set_ylim(c[1] - r, c[1] + r)
             ax.set_zlim(c[2] - r, c[2] + r)
         ax.set_box_aspect((1, 1, 1))
+        from calibkit.plots import tidy_ticks
+
+        tidy_ticks(ax, 4)  # 3-D tick labels run together otherwise
         ax.view_init(elev=elev, azim=azim)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
