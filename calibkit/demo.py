@@ -235,7 +235,10 @@ def run_demo(out_dir: str | os.PathLike = "demo_out", smoke: bool = False,
     print(f"  cell folder:        {cell_dir}", flush=True)
     print(f"  executed notebooks: {exec_dir}", flush=True)
     if pdf is not None:
-        print(f"  report:             {pdf}", flush=True)
+        from calibkit.report.check import page_count
+
+        print(f"  report:             {pdf} ({page_count(pdf)} pages; full hashes in "
+              f"{pdf.with_name('provenance.json').name})", flush=True)
     return {"cell": cell_dir, "executed": executed, "report": pdf, "timings": timings,
             "smoke": bool(smoke)}
 

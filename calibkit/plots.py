@@ -35,7 +35,7 @@ def tidy_ticks(ax, n: int = 4) -> None:
 
 
 def legend_outside(fig, ax=None, ncol: int = 3, fontsize: float = 7) -> None:
-    """One legend for the figure, above the axes (outside the data), from ``ax`` or every axis.
+    """One legend for the figure, under the axes (outside the data), from ``ax`` or every axis.
 
     The figure must use ``layout="constrained"`` so that the legend's space is reserved.
     """
@@ -49,7 +49,7 @@ def legend_outside(fig, ax=None, ncol: int = 3, fontsize: float = 7) -> None:
         if a.get_legend() is not None:
             a.get_legend().remove()
     if handles:
-        fig.legend(handles, labels, loc="outside upper center", ncol=min(ncol, len(labels)),
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(ncol, len(labels)),
                    fontsize=fontsize, frameon=False)
 
 

@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 __all__ = ["text_runs", "layout_problems", "margin_problems", "render_pages", "ink_outside",
-           "number_problems", "headline_problems", "page_texts"]
+           "number_problems", "headline_problems", "page_texts", "page_count"]
 
 _EM = 0.6  # estimated advance per character, in font sizes (monospace is 0.6, serif less)
 
@@ -53,6 +53,15 @@ def layout_problems(pdf: str | Path, margin_pt: float = 28.0) -> list[str]:
             out.append(f"page {page}: text at x = {x:.0f}–{right:.0f} pt on a {width:.0f} pt "
                        f"page: {text.strip()[:60]!r}")
     return out
+
+
+def page_count(pdf: str | Path) -> int:
+    """Number of pages of a PDF."""
+    try:
+        import pypdf
+    except ImportError:  # pragma: no cover - count the page objects typst writes
+        return len(re.findall(rb"/Type\s*/Page(?!s)", Path(pdf).read_bytes()))
+    return len(pypdf.PdfReader(str(pdf)).pages)
 
 
 def page_texts(pdf: str | Path) -> list[str]:

@@ -113,5 +113,7 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
         from calibkit.report import build_report
 
         pdf = build_report(cell)
-        echo(f"report: {pdf}")
+        from calibkit.report.check import page_count
+
+        echo(f"report: {pdf} ({page_count(pdf)} pages)")
     return {"executed": executed, "timings": timings, "report": pdf}
