@@ -194,6 +194,7 @@ def format_status(cell) -> str:
     """The ``calibkit status`` table of a cell, as text."""
     from calibkit import inputs
     from calibkit.headlines import headline
+    from calibkit.numbers import plain
 
     inputs.load_all()
     rows = cell.status()
@@ -208,7 +209,7 @@ def format_status(cell) -> str:
     w = max(len(r.step) for r in rows)
     lines.append(f"{'step':<{w}}  {'state':<7}  headline")
     for r in rows:
-        head = headline(r.step, r.summary) if r.summary else ""
+        head = plain(headline(r.step, r.summary)) if r.summary else ""
         lines.append(f"{r.step:<{w}}  {r.state:<7}  {head}".rstrip())
         if r.reason:
             lines.append(f"{'':<{w}}  {'':<7}  why: {r.reason}")

@@ -45,12 +45,17 @@ def _vec_digits(std) -> int:
 
 @_register("01_master")
 def _master(s: dict) -> str | None:
-    if not _has(s, "max_zero_error_deg"):
+    if s.get("max_zero_error_deg") is None and s.get("residual_zero_error_deg") is None:
         return None
-    text = f"largest zero error {fmt(s['max_zero_error_deg'], '°')} as found"
+    parts = []
+    if s.get("max_zero_error_deg") is not None:
+        parts.append(f"largest zero error {fmt(s['max_zero_error_deg'], '°')} as found")
     if s.get("residual_zero_error_deg") is not None:
-        text += (f", {fmt(s['residual_zero_error_deg'], '°')} after correcting "
-                 f"{count(s.get('joints_corrected', 0), 'joint')}")
+        parts.append(f"{'' if parts else 'zero error '}{fmt(s['residual_zero_error_deg'], '°')} "
+                     "after correcting "
+                     + (count(s["joints_corrected"], "joint") if "joints_corrected" in s
+                        else "the joints out of tolerance"))
+    text = ", ".join(parts)
     if s.get("max_tool_effect_mm") is not None:
         text += f" (up to {fmt(s['max_tool_effect_mm'], 'mm', 2)} at the tool)"
     return text

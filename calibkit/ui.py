@@ -721,6 +721,7 @@ class Dashboard:
         for s in cell.status():
             summ = s.summary or {}
             from calibkit.headlines import headline
+            from calibkit.numbers import plain
 
             verdicts = [f"{k}={summ[k]}" for k in _VERDICT_KEYS if k in summ]
             cl = cell.path / "steps" / s.step / "checklist.json"
@@ -734,7 +735,7 @@ class Dashboard:
                 except (ValueError, UnicodeDecodeError, AttributeError):
                     accepted = None
             self.rows.append({"step": s.step, "title": STEP_TITLES.get(s.step, ""),
-                              "state": s.state, "headline": headline(s.step, summ),
+                              "state": s.state, "headline": plain(headline(s.step, summ)),
                               "verdicts": ", ".join(verdicts),
                               "checklist": {True: "accepted", False: "open", None: "",
                                             "earlier": "accepted for earlier data"}[accepted],

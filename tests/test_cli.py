@@ -26,7 +26,7 @@ def test_new_status_report(tmp_path, capsys):
     cell.write_result("01_master", {"max_zero_error_deg": 0.0131})
     assert cli.main(["status", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "01_master      done     max zero error 0.0131°" in out
+    assert "01_master      done     largest zero error 0.0131° as found" in out
     assert "04_identify    not run" in out
     assert "next: run notebooks/02_warmup.ipynb" in out
 

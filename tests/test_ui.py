@@ -193,12 +193,14 @@ def test_dashboard_lists_every_step_with_state_numbers_and_next_action(cell):
     cell.write_result("01_master", {"mastered": True, "residual_zero_error_deg": 0.01})
     d = ui.dashboard(cell)
     rows = {r["step"]: r for r in d.rows}
-    assert rows["01_master"]["state"] == "done" and "0.01°" in rows["01_master"]["headline"]
+    assert rows["01_master"]["state"] == "done"
+    assert rows["01_master"]["headline"] == ("zero error 0.0100° after correcting the joints out "
+                                             "of tolerance")
     assert "mastered=True" in rows["01_master"]["verdicts"]
     assert rows["02_warmup"]["state"] == "stale" and "01_master changed" in rows["02_warmup"]["reason"]
     assert "02_warmup" in d.next_action and "next: run notebooks/02_warmup" in repr(d)
     bundle = d._repr_mimebundle_()
-    assert "<table" in bundle["text/html"] and "time to warm 65 min" in bundle["text/html"]
+    assert "<table" in bundle["text/html"] and "warm 65 min after a cold start" in bundle["text/html"]
     assert d.widget.value == d.to_html()
 
 
