@@ -173,6 +173,8 @@ def test_registered_section_with_image_and_hostile_strings(cell, clean_sections)
     assert text.count("holdout rms") == 1  # only in the summary table: generic section replaced
     reader = pypdf.PdfReader(str(pdf))
     assert any(page.images for page in reader.pages)
+    assert check.uncaptioned_figures(pdf.with_suffix(".typ")) == []
+    assert "residuals.png" in text  # the default caption names the file
 
 
 def test_unreadable_result_does_not_break_report(cell):

@@ -14,7 +14,8 @@ import re
 from pathlib import Path
 
 __all__ = ["text_runs", "layout_problems", "margin_problems", "render_pages", "ink_outside",
-           "number_problems", "headline_problems", "page_texts", "page_count"]
+           "number_problems", "headline_problems", "page_texts", "page_count",
+           "uncaptioned_figures"]
 
 _EM = 0.6  # estimated advance per character, in font sizes (monospace is 0.6, serif less)
 
@@ -135,4 +136,16 @@ def margin_problems(typ_source: str | Path, root: str | Path) -> list[str]:
         left, right = ink_outside(png)
         if left > 0 or right > 0:
             out.append(f"page {k + 1}: ink in the side margin (left {left:.2%}, right {right:.2%})")
+    return out
+
+
+def uncaptioned_figures(typ_source: str | Path) -> list[str]:
+    """Images of the report's typst source that are not inside a captioned ``#figure``."""
+    src = Path(typ_source).read_text(encoding="utf-8")
+    out = []
+    for m in re.finditer(r'image\("([^"]+)"', src):
+        head = src[max(0, m.start() - 8):m.start()]
+        tail = src[m.end():m.end() + 400]
+        if not head.endswith("figure(") or "caption: [" not in tail.split("\n", 1)[0]:
+            out.append(m.group(1))
     return out
