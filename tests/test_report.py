@@ -276,7 +276,8 @@ def test_real_cell_summary_is_not_pass_without_validation(real_cell):
     assert page1.split("NOT VALIDATED")[0].count("PASS") == 0  # the verdict box is not PASS
     assert "1.221 mm 0.021 mm 0.2 mm" in numbers.plain(page1)   # before, after, goal
     assert "100 poses measured but not used to fit" in page1
-    assert "08_validate" in page1 and "Not done" in page1
+    assert "08_validate" in page1 and "not done with why" in page1
+    assert "not imported: ISO 9283 pose test log" in page1
     assert "instrument not declared" in page1
     urdf = real_cell.step_dir("04_identify") / "calibrated.urdf"
     import hashlib

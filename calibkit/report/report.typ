@@ -79,15 +79,16 @@
 #let sign-off() = {
   v(0.8em)
   v(1fr)
-  text(weight: "bold", size: 9pt)[Sign-off]
-  table(
+  block(breakable: false)[
+  #text(weight: "bold", size: 9pt)[Sign-off]
+  #table(
     columns: (1fr, 1fr, 1fr),
     inset: 6pt,
     text(size: 8pt)[Calibrated by: commissioning engineer (name, signature, date)],
     text(size: 8pt)[Checked by: quality / metrology (name, signature, date)],
     text(size: 8pt)[Accepted by the customer (name, signature, date)],
     box(height: 1.6cm), box(height: 1.6cm), box(height: 1.6cm),
-  )
+  )]
 }
 
 #let state-label(state) = text(

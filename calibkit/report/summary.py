@@ -199,6 +199,8 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
     """Typst markup of the first page (``site``: customer, robot_serial, operator, or None)."""
     results = _results(cell, rows)
     word, why = overall_verdict(cell, rows, results)
+    if cell.virtual_seed is not None:
+        why += " This is a virtual cell (a simulation): no physical robot was calibrated."
     info = ", ".join(f"([{escape(k)}], {f'[{escape(v)}]' if v else 'none'})"
                      for k, v in _site_rows(cell, site)
                      + [("Date of the run", day), ("calibkit version", version)])
@@ -210,13 +212,14 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
         out.append(table(["Measured", "Before (nominal)", "After (calibrated)", "Goal"], acc,
                          columns="(1fr, auto, auto, auto)"))
     out.append(f"#small[{escape(where)} Measured with: {escape(_instrument_text(cell, results))}.]\n")
-    out.append("== Steps\n")
+    why_not = dict(not_done(cell, rows))
+    out.append("== Steps" + (": done, and not done with why" if why_not else "") + "\n")
     srows = []
     for r in rows:
         res = results.get(r.step)
         if r.state == "not run" or res is None:
             v = Markup("#state-label(\"not run\")")
-            line = ""
+            line = Markup(f"#text(fill: luma(70))[{escape(why_not.get(r.step, 'not run'))}]")
         else:
             ok, words = step_verdict(r.step, res.summary, res.data, cell.tolerances)
             tag = "stale" if r.state == "stale" else {True: "pass", False: "fail",
@@ -233,10 +236,10 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
     if n_script:
         out.append(f"#small[*{n_script} of {len(ticked)} manual checklist items were ticked by a "
                    "script in a headless run, not by a person* (see Checklists).]\n")
-    nd = not_done(cell, rows)
-    if nd:
-        out.append("== Not done\n#small[" + "".join(
-            f"- *{escape(s)}*: {escape(w)}\n" for s, w in nd) + "]\n")
+    stale = [(st, w) for st, w in why_not.items() if w.startswith("stale")]
+    if stale:
+        out.append("#small[" + "".join(f"- *{escape(st)}* is {escape(w)}\n" for st, w in stale)
+                   + "]\n")
     kept = kept_files(cell, results)
     out.append("== Files to keep\n")
     if kept:
