@@ -313,24 +313,43 @@ def test_site_from_cell_yaml_or_command_line(real_cell):
 
 
 def test_report_pages_fit_and_read_well(real_cell, cell):
-    """No ink in the side margins of any page (nothing beyond the page edge), no field-name
-    headline, no number with an uncertainty larger than itself — real and virtual cell."""
+    """On every page: no ink in the side margins, no text run outside the text area or on top
+    of another, no field-name headline, no number with an uncertainty larger than itself —
+    real and virtual cell."""
     real_cell.store_raw("07_handeye/images/a_very_long_image_file_name_from_the_camera_0001.png",
                         b"x" * 10, source="sample_data/07_handeye/some/deep/folder/of/images")
     for c in (real_cell, cell):
         pdf = build_report(c, date=DAY)
         text = " ".join(check.page_texts(pdf))
         assert check.margin_problems(pdf.with_suffix(".typ"), c.path) == []
+        assert check.layout_problems(pdf) == []
+        assert check.overlap_problems(pdf) == []
         assert check.headline_problems(text) == []
         assert check.number_problems(text) == []
 
 
 def test_layout_check_catches_overflow(tmp_path):
-    """The margin check is not blind: a long unbreakable string past the edge is found."""
+    """The checks are not blind: a long unbreakable string past the edge and two labels on top
+    of each other are found; a plain table passes."""
     src = tmp_path / "x.typ"
     src.write_text('#set page(paper: "a4", margin: 2cm)\n#raw("' + "0123456789abcdef" * 12
                    + '")\n')
     assert check.margin_problems(src, tmp_path)
+    pdf = tmp_path / "x.pdf"
+    pdf.write_bytes(typst.compile(src.read_bytes(), ignore_system_fonts=True))
+    assert check.layout_problems(pdf)
+    two = tmp_path / "two.typ"
+    two.write_text('#set page(paper: "a4", margin: 2cm)\n#place(dx: 0pt)[overlapping words]'
+                   '#place(dx: 30pt)[second label]\n')
+    pdf2 = tmp_path / "two.pdf"
+    pdf2.write_bytes(typst.compile(two.read_bytes(), ignore_system_fonts=True))
+    assert check.overlap_problems(pdf2)
+    ok = tmp_path / "ok.typ"
+    ok.write_text('#set page(paper: "a4", margin: 2cm)\n#table(columns: 3, [alpha], [beta], '
+                  '[gamma σ ± τ])\n')
+    pdf3 = tmp_path / "ok.pdf"
+    pdf3.write_bytes(typst.compile(ok.read_bytes(), ignore_system_fonts=True))
+    assert check.overlap_problems(pdf3) == [] and check.layout_problems(pdf3) == []
     assert check.number_problems("x 12.183 mm ± 103554.118 mm") == ["12.183 mm ± 103554.118"]
 
 
