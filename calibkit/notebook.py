@@ -178,6 +178,36 @@ RESULT_LABELS = {
     "accuracy_goal_mm": "accuracy goal (mean)", "meets_goal": "goal met",
     "n_train": "training poses", "n_validation": "hold-out poses",
     "excluded_train": "training poses excluded", "excluded_validation": "hold-out poses excluded",
+    "validation_source": "hold-out poses from", "forecast_rms_mm": "forecast fit residual (RMS)",
+    # 01_master
+    "max_zero_error_deg": "largest zero error as found",
+    "residual_zero_error_deg": "largest zero error after correction",
+    "max_tool_effect_mm": "largest effect at the tool", "joints_corrected": "joints corrected",
+    "joints_out_of_tolerance": "joints out of tolerance", "circle_rms_mm": "circle fit (RMS)",
+    "n_sweeps": "joint sweeps", "min_radius_mm": "smallest sweep radius",
+    "max_axis_error_deg": "largest axis tilt", "max_axis_offset_mm": "largest axis offset",
+    "joints_flagged": "joints flagged",
+    # 05_tcp_frames
+    "tcp_mm": "TCP position", "tcp_std_mm": "TCP position σ", "tcp_rpy_deg": "TCP orientation",
+    "tcp_rot_std_deg": "TCP orientation σ", "n_touches": "touches",
+    "min_angle_deg": "smallest angle between touches", "max_residual_mm": "largest touch residual",
+    "sweep_mm": "rotate-about-TCP sweep", "sweep_wrong_tcp_mm": "sweep with a wrong TCP",
+    "chain_std_mm": "frame chain σ at the TCP", "tracker_frame_std_mm": "tracker frame σ",
+    "base_std_mm": "base frame σ", "wobj_std_mm": "work object σ",
+    "reteached_max_mm": "largest miss, work object re-taught",
+    "not_reteached_max_mm": "largest miss, not re-taught", "touch_verdict": "touch check",
+    "model": "robot model",
+    # 08_validate
+    "ap_before_mm": "pose accuracy AP, nominal", "ap_after_mm": "pose accuracy AP, calibrated",
+    "rp_before_mm": "repeatability RP, nominal", "rp_after_mm": "repeatability RP, calibrated",
+    "mean_error_before_mm": "mean position error, nominal",
+    "mean_error_after_mm": "mean position error, calibrated",
+    "repeatability_goal_mm": "repeatability goal", "meets_accuracy_goal": "accuracy goal met",
+    "meets_repeatability_goal": "repeatability goal met",
+    "identification_validation_rms_mm": "identification hold-out error (RMS)",
+    "identification_train_rms_mm": "identification fit residual (RMS)",
+    "gap_ratio": "hold-out / fit error ratio", "gap_flagged": "gap flagged",
+    "cube_side_mm": "ISO 9283 cube side", "n_cycles": "cycles",
 }
 
 
@@ -194,15 +224,21 @@ def result_table(cell, step: str):
     import pandas as pd
 
     from calibkit.headlines import headline
-    from calibkit.numbers import fmt, limit, plain, split_key
+    from calibkit.numbers import fmt, limit, plain, split_key, vector
 
     summary = cell.read_result(step).summary
     rows = []
     for key, v in summary.items():
-        if v is None or isinstance(v, (list, dict)) or (isinstance(v, str) and len(v) > 60):
-            continue  # long explanations and vectors stay in the report
+        if v is None or isinstance(v, dict) or (isinstance(v, str) and len(v) > 60):
+            continue  # long explanations stay in the report
         label, unit, digits = split_key(key)
-        if ("goal" in key or "tol" in key) and not isinstance(v, bool):
+        if isinstance(v, list):
+            if not v or not all(isinstance(x, (int, float)) for x in v):
+                if v and all(isinstance(x, str) for x in v):
+                    rows.append({"quantity": RESULT_LABELS.get(key, label), "value": ", ".join(v)})
+                continue
+            text = vector(v, unit, digits)
+        elif ("goal" in key or "tol" in key) and not isinstance(v, bool):
             text = limit(v, unit)
         else:
             text = fmt(v, unit, 1 if key.startswith("condition") else digits)
