@@ -285,6 +285,16 @@ def test_real_cell_summary_is_not_pass_without_validation(real_cell):
     assert "steps/04_identify/calibrated.urdf" in page1
     assert hashlib.sha256(urdf.read_bytes()).hexdigest()[:12] in page1
     assert "30 training poses, 100 hold-out poses, none excluded" in numbers.plain(page1)
+    assert "Accepted by the customer" in page1  # the whole sign-off block is on page 1
+
+
+def test_stale_step_says_why_on_the_first_page(real_cell):
+    """A step whose upstream changed is STALE on page 1 with its direct cause."""
+    real_cell.write_result("03_collect", {"n_train": 31, "excluded_train": 0, "n_validation": 100,
+                                          "excluded_validation": 0})
+    page1 = check.page_texts(build_report(real_cell, date=DAY))[0]
+    assert "STALE stale: 03_collect changed since 04_identify ran." in page1
+    assert "NOT VALIDATED" in page1 and "Accepted by the customer" in page1
 
 
 def test_summary_pass_only_with_a_passing_validation(real_cell):

@@ -38,6 +38,7 @@
     v(0.3em)
   }
   show heading.where(level: 2): set text(fill: ck-accent, size: 12pt)
+  show heading.where(level: 2): set block(above: 1.0em, below: 0.6em)
   show raw: set text(font: "DejaVu Sans Mono", size: 7pt)
   set table(stroke: 0.5pt + luma(170), inset: (x: 5pt, y: 4pt))
   show table.cell.where(y: 0): set text(weight: "bold")
@@ -87,7 +88,7 @@
     text(size: 8pt)[Calibrated by: commissioning engineer (name, signature, date)],
     text(size: 8pt)[Checked by: quality / metrology (name, signature, date)],
     text(size: 8pt)[Accepted by the customer (name, signature, date)],
-    box(height: 1.6cm), box(height: 1.6cm), box(height: 1.6cm),
+    box(height: 1.4cm), box(height: 1.4cm), box(height: 1.4cm),
   )]
 }
 

@@ -13,6 +13,7 @@ whatever the identification's hold-out estimate says.
 from __future__ import annotations
 
 import hashlib
+import re
 from pathlib import Path
 
 from calibkit.cell import STEP_TITLES, Cell
@@ -135,8 +136,9 @@ def not_done(cell: Cell, rows) -> list[tuple[str, str]]:
     state = {r.step: r.state for r in rows}
     out = []
     for r in rows:
-        if r.state == "stale":
-            out.append((r.step, f"stale: {r.reason}"))
+        if r.state == "stale":  # the direct cause only: the section has the whole chain
+            first = re.sub(r"\s*\(.*$", "", str(r.reason or "").split(";")[0]).strip()
+            out.append((r.step, f"stale: {first or 'an upstream result changed'}"))
             continue
         if r.state != "not run":
             continue
@@ -207,6 +209,7 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
     out = [f"#front-page(title: [Robot calibration report], name: [{escape(cell.name)}], "
            f"info: ({info},), verdict: {typst_str(word)}, why: [{escape(why)}])\n"]
     acc, where = accuracy_rows(cell, results)
+    out.append("#[#set table(inset: (x: 4pt, y: 2.6pt))\n")  # page 1 holds it all
     out.append("== How accurate is the robot now\n")
     if acc:
         out.append(table(["Measured", "Before (nominal)", "After (calibrated)", "Goal"], acc,
@@ -227,6 +230,9 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
             v = Markup(f"#state-label({typst_str(tag)})")
             head = headline(r.step, res.summary) if res.summary else ""
             line = head if ok is None and head else words + (f": {head}" if head else "")
+            if r.state == "stale":
+                line = Markup(f"#text(fill: luma(70))[{escape(why_not.get(r.step, 'stale'))}.] "
+                              f"{escape(line)}")
         srows.append((f"{r.step[:2]} {STEP_TITLES[r.step]}", v, line))
     out.append(f"#small[{table(['Step', 'State', 'Verdict and result'], srows, columns='(auto, auto, 1fr)')}]\n")
     from calibkit.report.builder import checklist_rows
@@ -236,10 +242,6 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
     if n_script:
         out.append(f"#small[*{n_script} of {len(ticked)} manual checklist items were ticked by a "
                    "script in a headless run, not by a person* (see Checklists).]\n")
-    stale = [(st, w) for st, w in why_not.items() if w.startswith("stale")]
-    if stale:
-        out.append("#small[" + "".join(f"- *{escape(st)}* is {escape(w)}\n" for st, w in stale)
-                   + "]\n")
     kept = kept_files(cell, results)
     out.append("== Files to keep\n")
     if kept:
@@ -250,5 +252,5 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
         ("" if kept else "No calibrated model was written (04_identify not run). ")
         + "Keep the whole cell folder: raw data as received and sealed results; "
           "report/provenance.json holds every file's full sha256.") + "]\n")
-    out.append("#sign-off()\n#pagebreak()\n")
+    out.append("]\n#sign-off()\n#pagebreak()\n")
     return "".join(out)
