@@ -286,6 +286,10 @@ def test_real_cell_summary_is_not_pass_without_validation(real_cell):
     assert hashlib.sha256(urdf.read_bytes()).hexdigest()[:12] in page1
     assert "30 training poses, 100 hold-out poses, none excluded" in numbers.plain(page1)
     assert "Accepted by the customer" in page1  # the whole sign-off block is on page 1
+    text = " ".join(check.page_texts(pdf))
+    body = text[text.index("Steps not run"):]
+    assert "08_validate ISO 9283 validation not imported: ISO 9283 pose test log" in body
+    assert "calibkit import CELL validate FILE" in body
 
 
 def test_stale_step_says_why_on_the_first_page(real_cell):

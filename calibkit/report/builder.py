@@ -110,7 +110,7 @@ def report_source(cell: Cell, date: _dt.date, site: dict | None = None) -> tuple
     the cell's)."""
     from calibkit.report import escape, typst_str
     from calibkit.report.provenance import provenance_appendix, provenance_record
-    from calibkit.report.summary import summary_page
+    from calibkit.report.summary import not_run_section, summary_page
 
     import calibkit
 
@@ -125,6 +125,7 @@ def report_source(cell: Cell, date: _dt.date, site: dict | None = None) -> tuple
              f"footer-text: [{escape(cell.name)} -- calibration report -- {escape(day)}])\n",
              summary_page(cell, rows, day, version, who)]
     parts += [_section(cell, r) for r in rows if r.state != "not run"]
+    parts.append(not_run_section(cell, rows))
     parts.append(_checklists(cell, rows))
     parts.append(provenance_appendix(record))
     return "\n".join(parts), record

@@ -22,7 +22,8 @@ from calibkit.headlines import headline, step_verdict
 from calibkit.numbers import count, fmt, limit
 from calibkit.report import Markup, code, escape, table, typst_str
 
-__all__ = ["overall_verdict", "summary_page", "kept_files", "not_done", "accuracy_rows"]
+__all__ = ["overall_verdict", "summary_page", "kept_files", "not_done", "accuracy_rows",
+           "not_run_section"]
 
 VALIDATE, IDENTIFY = "08_validate", "04_identify"
 
@@ -254,3 +255,37 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
           "report/provenance.json holds every file's full sha256.") + "]\n")
     out.append("]\n#sign-off()\n#pagebreak()\n")
     return "".join(out)
+
+
+def not_run_section(cell: Cell, rows) -> str:
+    """Typst markup of the body's section on the steps that did not run: why, and what to do
+    (import the missing files / run the step), in one table; "" when every step ran."""
+    from calibkit import inputs as _inputs
+    from calibkit.cell import notebook_for
+
+    why = dict(not_done(cell, rows))
+    todo = []
+    for r in rows:
+        if r.state != "not run":
+            continue
+        try:
+            miss = _inputs.missing(cell, r.step)
+            kinds = _inputs.kinds(r.step)
+        except Exception:  # noqa: BLE001 - an input registry problem must not break the report
+            miss, kinds = [], []
+        k = miss[0] if miss else (kinds[0] if kinds and not any(
+            _inputs.inputs(cell, r.step, x.name) for x in kinds) else None)
+        if k is not None:
+            action = f"export it and run calibkit import CELL {_inputs.SHORT_NAMES[r.step]} FILE"
+            if len(kinds) > 1:
+                action += f" --kind {k.name}"
+            action += f" (format: {k.doc}); then run {notebook_for(r.step)}"
+        else:
+            action = f"run {notebook_for(r.step)} (or calibkit run --step {_inputs.SHORT_NAMES.get(r.step, r.step)})"
+        todo.append((f"{r.step} {STEP_TITLES[r.step]}", why.get(r.step, "not run"), action))
+    if not todo:
+        return ""
+    return ("= Steps not run\nThese steps have no result in this cell, so the report says nothing "
+            "about what they check. Each row says what is missing and what to do.\n\n"
+            + "#text(size: 8.5pt)[" + table(["Step", "Missing", "To do"], todo,
+                                            columns="(auto, 1fr, 1.2fr)") + "]\n")
