@@ -230,7 +230,9 @@ def selection_figure(res):
     legend_beside(ax)
     fig.tight_layout()
     plt.close(fig)
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def parameter_table(res) -> pd.DataFrame:
@@ -290,7 +292,9 @@ def error_figure(run_out):
     legend_beside(ax[1])
     fig.tight_layout()
     plt.close(fig)
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def error_scene(run_out, magnify: float = 200.0):

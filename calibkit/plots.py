@@ -65,3 +65,27 @@ def legend_beside(ax, where: str = "right", fontsize: float = 7, handles=None, l
         return None
     return ax.legend(handles, labels, fontsize=fontsize, frameon=False, borderaxespad=0.0,
                      **({"ncol": ncol} if where == "right" else {}), **kw)
+
+
+def for_a4(fig, width_in: float = A4_TEXT_WIDTH_IN, max_pt: float = 8.0, title_pt: float = 9.0):
+    """Size a figure for the report's A4 text column and cap its text sizes, so that it prints
+    at (about) the size it was drawn: at most ``width_in`` wide (the height shrinks by the
+    square root of the width ratio, so that panels keep room), titles at most ``title_pt``,
+    every other text at most ``max_pt``. Re-runs ``tight_layout`` unless the figure uses a
+    layout engine. Returns the figure."""
+    from matplotlib.text import Text
+
+    w, h = fig.get_size_inches()
+    if w > width_in:
+        fig.set_size_inches(width_in, h * (width_in / w) ** 0.5)
+    titles = {id(fig._suptitle)} if getattr(fig, "_suptitle", None) is not None else set()
+    for ax in fig.axes:
+        titles |= {id(ax.title), id(getattr(ax, "_left_title", None)),
+                   id(getattr(ax, "_right_title", None))}
+    for t in fig.findobj(Text):
+        cap = title_pt if id(t) in titles else max_pt
+        if t.get_fontsize() > cap:
+            t.set_fontsize(cap)
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    return fig

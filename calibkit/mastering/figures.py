@@ -69,7 +69,9 @@ def plot_circles(cpa: CirclePointResult, path=None):
     ax2.set_ylabel("residual (µm): radial —, axial ···")
     ax2.set_title(f"circle residuals (tracker σ ≈ {cpa.noise_mm * 1e3:.0f} µm)")
     ax2.axhline(0, color="k", lw=0.5)
-    fig.tight_layout()
+    from calibkit.plots import for_a4
+
+    for_a4(fig)
     if path is not None:
         fig.savefig(path, dpi=130)
     return fig

@@ -113,7 +113,9 @@ def plot_coverage(intrinsics_result, result=None):
 
     legend_outside(fig, ax2, ncol=2)
     ax2.grid(alpha=0.3, axis="y")
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def plot_methods(result, reference=None):
@@ -143,7 +145,9 @@ def plot_methods(result, reference=None):
         ax.invert_yaxis()
         ax.xaxis.set_major_locator(MaxNLocator(4))  # tick labels of a narrow panel overlap
         ax.tick_params(labelsize=7)
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def _frustum_lines(cam2base, intrinsics, depth: float):

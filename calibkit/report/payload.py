@@ -70,7 +70,9 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int | None = N
     else:
         axes[-1].set_xlabel("time (s) from the log's first row")
     fig.suptitle(title or "Trajectory")
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def plot_torque_fit(result, seconds: float | None = 30.0):
@@ -106,7 +108,9 @@ def plot_torque_fit(result, seconds: float | None = 30.0):
     legend_outside(fig, axes[0], ncol=3)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"Torque fit ({result.method} method)")
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def plot_deflection(effect: dict, title: str = "Wrongly declared payload"):
@@ -125,7 +129,9 @@ def plot_deflection(effect: dict, title: str = "Wrongly declared payload"):
     legend_outside(fig, ax, ncol=2)
     ax.grid(alpha=0.3, axis="y")
     ax.set_title(title, fontsize=10)
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def trajectory_scene(model, trajectory, n_frames: int = 120, title: str | None = None):

@@ -66,7 +66,9 @@ def plot_drift(a: WarmupAnalysis, path=None):
                  lw=0.8, alpha=0.8)
         ax3.set_ylabel("temperature (°C)", color="tab:orange")
     legend_beside(ax2, "below", ncol=3)
-    fig.tight_layout()
+    from calibkit.plots import for_a4
+
+    for_a4(fig)
     if path is not None:
         fig.savefig(path, dpi=130)
     return fig

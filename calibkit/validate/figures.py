@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from calibkit import iso9283
-from calibkit.plots import legend_beside
+from calibkit.plots import for_a4, legend_beside
 from calibkit.validate.cube import CubePlan
 from calibkit.validate.result import ValidationRun
 
@@ -102,8 +102,7 @@ def plot_clusters(tests, cube: iso9283.TestCube | None = None):
         row[0].set_ylabel(f"{labels[1]} [mm]", fontsize=7)
     fig.suptitle("Attained minus command position on the measuring plane (+: command, "
                  "x: barycentre)", fontsize=9)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def plot_before_after(table: pd.DataFrame):
@@ -121,8 +120,7 @@ def plot_before_after(table: pd.DataFrame):
         ax.set_ylabel("mm")
         ax.set_title(title, fontsize=9)
     legend_beside(ax2)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def plot_settling(settling: dict):
@@ -154,8 +152,7 @@ def plot_settling(settling: dict):
     ax.set_yscale("log")
     legend_beside(ax, "below")
     ax.set_title("Pose stabilisation (virtual-cell settling scenario)", fontsize=9)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def plot_drift(drifts: dict):
@@ -173,8 +170,7 @@ def plot_drift(drifts: dict):
         ax.set_xlabel("time from cold [h]")
         ax.set_ylabel("mm")
     legend_beside(ax2)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def save_figures(cell, run: ValidationRun, model) -> dict:
