@@ -86,6 +86,15 @@ def for_a4(fig, width_in: float = A4_TEXT_WIDTH_IN, max_pt: float = 8.0, title_p
         cap = title_pt if id(t) in titles else max_pt
         if t.get_fontsize() > cap:
             t.set_fontsize(cap)
+    import textwrap
+
+    fw = fig.get_size_inches()[0]
+    for ax in fig.axes:  # a title wider than its axes is wrapped (it would run into the next)
+        t = ax.title
+        text = t.get_text()
+        chars = max(12, int(ax.get_position().width * fw * 72 / (0.48 * t.get_fontsize())))
+        if len(text) > chars and "\n" not in text:
+            t.set_text("\n".join(textwrap.wrap(text, chars)))
     if fig.get_layout_engine() is None:
         fig.tight_layout()
     return fig

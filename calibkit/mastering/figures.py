@@ -67,7 +67,9 @@ def plot_circles(cpa: CirclePointResult, path=None):
     legend_beside(ax1, "below", ncol=2)
     ax2.set_xlabel("joint travel from mid-sweep (deg)")
     ax2.set_ylabel("residual (µm): radial —, axial ···")
-    ax2.set_title(f"circle residuals (tracker σ ≈ {cpa.noise_mm * 1e3:.0f} µm)")
+    noise = cpa.noise_mm * 1e3 if cpa.noise_mm is not None else float("nan")
+    ax2.set_title("circle residuals" + (f" (tracker σ ≈ {noise:.0f} µm)" if np.isfinite(noise)
+                                        else ""))
     ax2.axhline(0, color="k", lw=0.5)
     from calibkit.plots import for_a4
 
