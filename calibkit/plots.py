@@ -49,8 +49,12 @@ def legend_outside(fig, ax=None, ncol: int = 3, fontsize: float = 7) -> None:
         if a.get_legend() is not None:
             a.get_legend().remove()
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncol=min(ncol, len(labels)),
-                   fontsize=fontsize, frameon=False)
+        # as many columns as fit the figure's width (a legend wider than the figure is clipped)
+        width_in = min(fig.get_size_inches()[0], A4_TEXT_WIDTH_IN)  # for_a4 may shrink it
+        entry_in = max(len(lab) for lab in labels) * 0.55 * fontsize / 72 + 0.45
+        fit = max(1, int(width_in * 0.95 // entry_in))
+        fig.legend(handles, labels, loc="outside lower center",
+                   ncol=max(1, min(ncol, len(labels), fit)), fontsize=fontsize, frameon=False)
 
 
 def legend_beside(ax, where: str = "right", fontsize: float = 7, handles=None, labels=None,
