@@ -130,6 +130,10 @@ def test_report_provenance_lists_each_file_once_with_short_hashes(cell):
     assert side["results"]["04_identify"]["upstream"]["03_collect"] == \
         cell.read_result("03_collect").sha256
     assert len(files) == len(side["files"])  # each file once
+    import hashlib
+
+    for f in side["files"]:  # the sidecar's hashes are the files' (what sha256sum prints)
+        assert hashlib.sha256((cell.path / f["path"]).read_bytes()).hexdigest() == f["sha256"]
 
 
 def test_report_body_has_date_but_no_time(cell):
@@ -324,6 +328,17 @@ def test_site_from_cell_yaml_or_command_line(real_cell):
         "customer": "ACME Gearboxes", "robot_serial": "SN-42", "operator": "J. Smith"}))[0]
     for w in ("ACME Gearboxes", "SN-42", "J. Smith"):
         assert w in page1
+
+
+def test_cli_report_takes_site_options(real_cell, capsys):
+    """`calibkit report CELL --customer/--serial/--operator` fills the first page."""
+    from calibkit import cli
+
+    assert cli.main(["report", str(real_cell.path), "--date", "2025-03-14", "--customer",
+                     "Gearbox Works", "--serial", "UR-77", "--operator", "A. Tester"]) == 0
+    pdf = capsys.readouterr().out.strip()
+    page1 = check.page_texts(pdf)[0]
+    assert "Gearbox Works" in page1 and "UR-77" in page1 and "A. Tester" in page1
 
 
 def test_report_pages_fit_and_read_well(real_cell, cell):
