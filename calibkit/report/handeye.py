@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, escape, fmt, image, register_section, table, verdict
 
 STEP = "07_handeye"
@@ -288,11 +289,11 @@ def handeye_section(cell, result) -> str:
     if "position" in v:
         out.append(verdict(v["position"], f"hand-eye translation residual (board position "
                                           f"scatter) {fmt(s.get('position_scatter_mm'), 'mm')}, "
-                                          f"tolerance {fmt(tol.get('handeye_tol_mm'), 'mm')}"))
+                                          f"tolerance {limit(tol.get('handeye_tol_mm'), 'mm')}"))
     if "rotation" in v:
         out.append(verdict(v["rotation"], f"hand-eye rotation residual (board rotation "
                                           f"scatter) {fmt(s.get('rotation_scatter_deg'), '°')}, "
-                                          f"tolerance {fmt(tol.get('handeye_tol_deg'), '°')}"))
+                                          f"tolerance {limit(tol.get('handeye_tol_deg'), '°')}"))
     out.append("\n")
 
     # ---- methods side by side

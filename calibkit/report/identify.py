@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from calibkit.identify import describe_param
+from calibkit.numbers import limit
 from calibkit.report import (Markup, escape, fmt, generic_section, image, register_section,
                              table, verdict)
 
@@ -57,7 +58,7 @@ def identify_section(cell, result) -> Markup:
     out.append("\n")
     out.append(verdict(bool(s.get("meets_goal")),
                        f"mean hold-out error {fmt(v.get('mean_mm'), 'mm')} against the goal "
-                       f"{fmt(goal, 'mm')}"))
+                       f"{limit(goal, 'mm')}"))
     removed = d.get("removed", {})
     if removed:
         out.append("\nParameters not identified, kept at nominal (unobservable from these poses, "

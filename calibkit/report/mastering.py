@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, fmt, image, register_section, table, verdict
 
 
@@ -21,7 +22,7 @@ def master_section(cell, result) -> str:
         applied = d.get("corrections_rad") or [0.0] * len(marks)
         out.append(f"== Reference marks\nEach joint jogged to its reference mark; the "
                    f"correction is reference − reading, its effect at the tool "
-                   f"|correction| × lever arm. Tolerance {fmt(tol, '°')}.\n")
+                   f"|correction| × lever arm. Tolerance {limit(tol, '°')}.\n")
         rows = []
         for k, r in enumerate(marks):
             a = after.get(r["joint"])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, code, escape, fmt, image, register_section, table, verdict
 
 __all__ = ["payload_section", "plot_trajectory", "plot_torque_fit", "plot_deflection",
@@ -280,7 +281,7 @@ def payload_section(cell, result) -> Markup:
     m_std = s.get("mass_std_kg")
     if tol is not None and m_std is not None:
         out.append(verdict(m_std <= tol, f"Mass uncertainty {fmt(m_std, 'kg', 4)} "
-                                         f"(tolerance {fmt(tol, 'kg', 3)})."))
+                                         f"(tolerance {limit(tol, 'kg')})."))
     if "physically_consistent" in s:
         cons = d.get("consistency") or {}
         out.append(verdict(bool(s["physically_consistent"]),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, escape, fmt, image, register_section, table, verdict
 
 STEP = "05_tcp_frames"
@@ -70,11 +71,11 @@ def tcp_frames_section(cell, result) -> str:
     if "tcp_position" in v:
         out.append(verdict(v["tcp_position"], f"TCP position uncertainty "
                            f"{fmt(s.get('tcp_std_mm'), 'mm')} (tolerance "
-                           f"{fmt(tol.get('tcp_tol_mm'), 'mm')}, 1σ)"))
+                           f"{limit(tol.get('tcp_tol_mm'), 'mm')}, 1σ)"))
     if "tcp_orientation" in v:
         out.append(verdict(v["tcp_orientation"], f"TCP orientation uncertainty "
                            f"{fmt(s.get('tcp_rot_std_deg'), '°')} (tolerance "
-                           f"{fmt(tol.get('tcp_tol_deg'), '°')}, 1σ)"))
+                           f"{limit(tol.get('tcp_tol_deg'), '°')}, 1σ)"))
     if "touches" in v:
         out.append(verdict(v["touches"], "touch set: "
                            + ("no warnings" if v["touches"] else "see the warnings below")))
@@ -130,7 +131,7 @@ def tcp_frames_section(cell, result) -> str:
         for key in ("base2world", "wobj2base"):
             if key in v:
                 out.append(verdict(v[key], f"{key} uncertainty {fmt(frames[key]['std_mm'], 'mm')}"
-                                   f" (tolerance {fmt(tol.get('frame_tol_mm'), 'mm')})"))
+                                   f" (tolerance {limit(tol.get('frame_tol_mm'), 'mm')})"))
     budget = d.get("budget")
     if budget and budget.get("link"):
         out.append("=== Error budget of the frame chain (at the TCP)\n")

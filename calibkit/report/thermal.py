@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, escape, fmt, image, register_section, table, verdict
 
 _MODEL_NAMES = {"first_order": "first order in time", "linear_temperature":
@@ -24,9 +25,9 @@ def warmup_section(cell, result) -> str:
         ["Time constant τ", fmt(s.get("time_constant_min"), "min",
                                 std=s.get("time_constant_std_min"))],
         ["Remaining drift", f"{fmt(s.get('remaining_drift_mm'), 'mm')} (tolerance "
-                            f"{fmt(s.get('drift_tol_mm'), 'mm')})"],
+                            f"{limit(s.get('drift_tol_mm'), 'mm')})"],
         ["Drift rate", f"{fmt(s.get('drift_rate_per_min_mm'), 'mm', 4)}/min (tolerance "
-                       f"{fmt(s.get('rate_tol_per_min_mm'), 'mm', 4)}/min)"],
+                       f"{limit(s.get('rate_tol_per_min_mm'), 'mm')}/min)"],
         ["Time to warm from a cold start", fmt(s.get("time_to_warm_min"), "min")],
         ["Observed drift rate (end of series)",
          f"{fmt(s.get('observed_rate_per_min_mm'), 'mm', 4)}/min"],

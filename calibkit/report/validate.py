@@ -6,6 +6,7 @@ Every number comes from ``steps/08_validate/result.json`` (written by
 
 from __future__ import annotations
 
+from calibkit.numbers import limit
 from calibkit.report import Markup, escape, fmt, generic_section, image, register_section, table
 from calibkit.report import verdict
 
@@ -63,9 +64,9 @@ def validate_section(cell, result) -> Markup:
     out.append(verdict(passed, "ISO 9283 validation of the calibration: "
                        + ("every goal met" if passed else "; ".join(failed) or "failed")
                        + f" (mean error after {fmt(s.get('mean_error_after_mm'), 'mm')}, goal "
-                       f"{fmt(s.get('accuracy_goal_mm'), 'mm')}; RP "
+                       f"{limit(s.get('accuracy_goal_mm'), 'mm')}; RP "
                        f"{fmt(s.get('rp_after_mm'), 'mm')}, goal "
-                       f"{fmt(s.get('repeatability_goal_mm'), 'mm')})"))
+                       f"{limit(s.get('repeatability_goal_mm'), 'mm')})"))
     out.append("\n")
     origin = ("the cell's identification (04_identify)" if ident.get("origin") == "04_identify"
               else "an identification that is not the cell's 04_identify (written by an "
@@ -90,11 +91,11 @@ def validate_section(cell, result) -> Markup:
                        f"mean position error after calibration "
                        f"{fmt(s.get('mean_error_after_mm'), 'mm')} (before "
                        f"{fmt(s.get('mean_error_before_mm'), 'mm')}) against the goal "
-                       f"{fmt(s.get('accuracy_goal_mm'), 'mm')}, at {ref}"))
+                       f"{limit(s.get('accuracy_goal_mm'), 'mm')}, at {ref}"))
     out.append("\n")
     out.append(verdict(bool(s.get("meets_repeatability_goal")),
                        f"pose repeatability RP {fmt(s.get('rp_after_mm'), 'mm')} (largest of "
-                       f"P1–P5) against {fmt(s.get('repeatability_goal_mm'), 'mm')}"))
+                       f"P1–P5) against {limit(s.get('repeatability_goal_mm'), 'mm')}"))
     out.append("\n")
     gap = d.get("gap", {})
     out.append(verdict(not bool(s.get("gap_flagged")), gap.get("message", "")))
