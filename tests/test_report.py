@@ -401,3 +401,73 @@ def test_result_table_for_accept(real_cell):
     assert t.loc["accuracy goal (mean)", "value"] == "0.2 mm"
     assert t.loc["goal met", "value"] == "yes"
     assert "condition_number" not in t.index
+
+
+# ---- whole reports: a real cell from the samples, the demo -----------------------------------
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _calibkit(*args):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("CALIBKIT_AUTO_ACCEPT", None)
+    p = subprocess.run([sys.executable, "-m", "calibkit", *map(str, args)], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, f"calibkit {' '.join(map(str, args))}\n{p.stdout}\n{p.stderr}"
+    return p.stdout + p.stderr
+
+
+def _assert_pages_pass(pdf: Path, root: Path) -> list[str]:
+    texts = check.page_texts(pdf)
+    text = " ".join(texts)
+    assert check.layout_problems(pdf) == []
+    assert check.overlap_problems(pdf) == []
+    assert check.margin_problems(pdf.with_suffix(".typ"), root) == []
+    assert check.uncaptioned_figures(pdf.with_suffix(".typ")) == []
+    assert check.number_problems(text) == []
+    assert check.headline_problems(text) == []
+    return texts
+
+
+def test_real_cell_from_the_samples_collect_and_identify_only(tmp_path):
+    """`calibkit new/import/run --step collect/identify/report` on the sample files: every page
+    passes the checks; page 1 says NOT VALIDATED, names the customer, shows the hold-out
+    accuracy against the goal and the instrument, and lists the six steps not run."""
+    c = tmp_path / "line7"
+    S = ROOT / "sample_data" / "03_collect"
+    _calibkit("new", c, "--robot", "ur10e", "--goal-mm", "0.2", "--instrument", "laser_tracker",
+              "--instrument-mpe-um", "15", "--instrument-mpe-um-per-m", "6", "--payload-kg",
+              "2.0", "--payload-com-mm=0,0,50", "--customer", "ACME", "--serial", "UR-0001",
+              "--operator", "E. Engineer")
+    _calibkit("import", c, "collect", S / "ur10e_seed7_fit.csv", "--role", "train")
+    _calibkit("import", c, "collect", S / "ur10e_seed7_holdout.csv", "--role", "validation")
+    out = _calibkit("run", c, "--step", "collect", "--smoke")
+    out += _calibkit("run", c, "--step", "identify", "--smoke")
+    assert "pages)" in out  # calibkit run prints the page count
+    pdf = c / "report" / "report.pdf"
+    texts = _assert_pages_pass(pdf, c)
+    page1 = numbers.plain(texts[0])
+    assert "NOT VALIDATED" in page1 and "ACME" in page1 and "UR-0001" in page1
+    assert "30 training poses, 100 hold-out poses, none excluded" in page1
+    assert "100 poses measured but not used to fit" in page1 and "laser tracker" in page1
+    assert page1.count("NOT RUN") == 6 and "Accepted by the customer" in page1
+    side = json.loads((c / "report" / "provenance.json").read_text())
+    paths = [f["path"] for f in side["files"]]
+    assert len(paths) == len(set(paths)) and "steps/04_identify/calibrated.urdf" in paths
+
+
+@pytest.mark.slow
+def test_demo_report_every_page_passes(tmp_path):
+    """The demo (every notebook on the virtual cell, smoke sizes): every page of its report
+    passes the checks, page 1 is PASS with the ISO 9283 numbers, `demo` prints the page count."""
+    out = _calibkit("demo", "--out", tmp_path / "demo", "--smoke")
+    assert re.search(r"\(\d+ pages; full hashes in provenance.json\)", out)
+    c = tmp_path / "demo" / "cell"
+    texts = _assert_pages_pass(c / "report" / "report.pdf", c)
+    page1 = numbers.plain(texts[0])
+    assert "PASS" in page1 and "ISO 9283 pose test (08_validate)" in page1
+    assert "virtual cell" in page1 and "Accepted by the customer" in page1
