@@ -9,7 +9,7 @@ many more there are — never a field name cut off with "…".
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 from calibkit.numbers import count, fmt, limit, split_key, vector
 
@@ -71,7 +71,8 @@ def _warmup(s: dict) -> str | None:
         if s.get("drift_tol_mm") is not None:
             text += f" (tolerance {limit(s['drift_tol_mm'], 'mm')})"
     if s.get("time_constant_min") is not None:
-        text += f"; time constant {fmt(s['time_constant_min'], 'min', std=s.get('time_constant_std_min'))}"
+        tau = fmt(s["time_constant_min"], "min", std=s.get("time_constant_std_min"))
+        text += f"; time constant {tau}"
     return text
 
 
@@ -137,7 +138,8 @@ def _handeye(s: dict) -> str | None:
     if not _has(s, "translation_std_mm"):
         return None
     setup = {"eye_in_hand": "camera on the flange", "eye_to_hand": "camera fixed in the cell"}
-    text = (f"{setup.get(s.get('setup'), 'hand-eye')}: known to {fmt(s['translation_std_mm'], 'mm')}"
+    text = (f"{setup.get(s.get('setup'), 'hand-eye')}: known to "
+            f"{fmt(s['translation_std_mm'], 'mm')}"
             f" and {fmt(s.get('rotation_std_deg'), '°', 3)} (1σ)")
     if s.get("n_used") is not None:
         text += f", {fmt(s['n_used'])} of {count(s.get('n_poses'), 'view')} used"
@@ -214,6 +216,3 @@ def step_verdict(step: str, summary: dict | None, data: dict | None = None,
         return ok, "accuracy and repeatability goals met" if ok else "a goal was not met"
     return None, "no verdict recorded"
 
-
-def _any(v: Any) -> bool:  # pragma: no cover - tiny helper kept for symmetry
-    return bool(v)

@@ -156,7 +156,8 @@ def fmt(value: Any, unit: str | None = None, digits: int | None = None, *,
     d = _std_decimals(s)
     if d < 0:  # uncertainty of tens or more: round to that place, print no decimals
         q = 10.0 ** (-d)
-        return f"{_with_unit(_fixed(round(v / q) * q, 0), unit)} ± {_with_unit(_fixed(round(s / q) * q, 0), unit)}"
+        vq, sq = _fixed(round(v / q) * q, 0), _fixed(round(s / q) * q, 0)
+        return f"{_with_unit(vq, unit)} ± {_with_unit(sq, unit)}"
     return f"{_with_unit(_fixed(v, d), unit)} ± {_with_unit(_fixed(s, d), unit)}"
 
 

@@ -28,11 +28,11 @@ from __future__ import annotations
 import re
 from typing import Any, Callable, Iterable, Sequence
 
+from calibkit.numbers import (MINUS, UNIT_SUFFIXES, fix_uncertainties, fmt,  # noqa: F401
+                              split_key, vector)
 
 SectionFn = Callable[[Any, Any], str]
 SECTIONS: dict[str, SectionFn] = {}
-
-from calibkit.numbers import MINUS, UNIT_SUFFIXES, fix_uncertainties, fmt, split_key, vector  # noqa: E402,F401,E501
 
 # Markup-significant characters of typst (escaping any other ASCII punctuation is harmless too).
 _SPECIAL = set("\\#$*_@<>`[]~/\"'=-+.")

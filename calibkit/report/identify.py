@@ -49,7 +49,9 @@ def identify_section(cell, result) -> Markup:
          fmt(v.get("max_mm"), "mm"))]))
     out.append("\n")
     out.append(image(cell, "04_identify", "errors.png", width="100%",
-                     caption="Position error on the hold-out poses: nominal against calibrated (left, log scale) and the calibrated model's error per axis and pose (right)."))
+                     caption="Position error on the hold-out poses: nominal against calibrated "
+                             "(left, log scale) and the calibrated model's error per axis and "
+                             "pose (right)."))
     if s.get("forecast_validation_rms_mm") is not None:
         out.append(f"\nThe Collect step forecast a hold-out RMS of "
                    f"{fmt(s['forecast_validation_rms_mm'], 'mm')} for this plan; achieved "

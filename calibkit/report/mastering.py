@@ -62,7 +62,9 @@ def master_section(cell, result) -> str:
                      "parallel" if r["parallel"] else ""] for r in cp["consecutive"]]
             out.append(table(["Axes", "Angle between", "Common normal", ""], rows))
         out.append(image(cell, "01_master", "circles.png", width="100%",
-                           caption="Each joint's sweep on its fitted circle (left) and the circle residuals, radial and axial, against the joint travel (right)."))
+                           caption="Each joint's sweep on its fitted circle (left) and the circle"
+                                   " residuals, radial and axial, against the joint travel "
+                                   "(right)."))
         for w in cp.get("warnings") or []:
             out.append(Markup(f"- {_esc(w)}\n"))
     nc = d.get("nominal_comparison")

@@ -16,11 +16,12 @@ import hashlib
 import re
 from pathlib import Path
 
-from calibkit.cell import STEP_TITLES, Cell
+from calibkit.cell import PREREQUISITES, STEP_TITLES, Cell
 from calibkit.errors import CellError
 from calibkit.headlines import headline, step_verdict
 from calibkit.numbers import count, fmt, limit
 from calibkit.report import Markup, code, escape, table, typst_str
+from calibkit.report.builder import checklist_rows
 
 __all__ = ["overall_verdict", "summary_page", "kept_files", "not_done", "accuracy_rows",
            "not_run_section"]
@@ -149,8 +150,6 @@ def not_done(cell: Cell, rows) -> list[tuple[str, str]]:
             miss = _inputs.missing(cell, r.step)
         except Exception:  # noqa: BLE001 - an input registry problem must not break the report
             kinds, have, miss = [], [], []
-        from calibkit.cell import PREREQUISITES
-
         need = [p for p in PREREQUISITES[r.step].required if state.get(p) == "not run"]
         if need:
             why = f"needs {', '.join(need)} first"
@@ -193,7 +192,8 @@ def _site_rows(cell: Cell, site: dict) -> list:
     seed = cell.virtual_seed
     kind = ("real cell" if seed is None else
             f"virtual cell (calibkit.sim, seed {seed}): a simulation, not a physical robot")
-    return [("Robot model", cell.robot["source"]), ("Robot serial number", site.get("robot_serial")),
+    return [("Robot model", cell.robot["source"]),
+            ("Robot serial number", site.get("robot_serial")),
             ("Customer", site.get("customer")), ("Operator", site.get("operator")),
             ("Cell", f"{cell.name}, {kind}")]
 
@@ -215,15 +215,19 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
     if acc:
         out.append(table(["Measured", "Before (nominal)", "After (calibrated)", "Goal"], acc,
                          columns="(1fr, auto, auto, auto)"))
-    out.append(f"#small[{escape(where)} Measured with: {escape(_instrument_text(cell, results))}.]\n")
+    inst = _instrument_text(cell, results)
+    out.append(f"#small[{escape(where)} Measured with: {escape(inst)}.]\n")
     why_not = dict(not_done(cell, rows))
     out.append("== Steps" + (": done, and not done with why" if why_not else "") + "\n")
     srows = []
     for r in rows:
         res = results.get(r.step)
-        if r.state == "not run" or res is None:
+        if r.state == "not run":
             v = Markup("#state-label(\"not run\")")
             line = Markup(f"#text(fill: luma(70))[{escape(why_not.get(r.step, 'not run'))}]")
+        elif res is None:
+            v = Markup("#state-label(\"fail\")")
+            line = "its result could not be read (see its section)"
         else:
             ok, words = step_verdict(r.step, res.summary, res.data, cell.tolerances)
             tag = "stale" if r.state == "stale" else {True: "pass", False: "fail",
@@ -235,8 +239,9 @@ def summary_page(cell: Cell, rows, day: str, version: str, site: dict) -> str:
                 line = Markup(f"#text(fill: luma(70))[{escape(why_not.get(r.step, 'stale'))}.] "
                               f"{escape(line)}")
         srows.append((f"{r.step[:2]} {STEP_TITLES[r.step]}", v, line))
-    out.append(f"#small[{table(['Step', 'State', 'Verdict and result'], srows, columns='(auto, auto, 1fr)')}]\n")
-    from calibkit.report.builder import checklist_rows
+    steps_table = table(["Step", "State", "Verdict and result"], srows,
+                        columns="(auto, auto, 1fr)")
+    out.append(f"#small[{steps_table}]\n")
 
     ticked = checklist_rows(cell, rows)
     n_script = sum(1 for t in ticked if t[2].startswith("a script"))
@@ -281,7 +286,8 @@ def not_run_section(cell: Cell, rows) -> str:
                 action += f" --kind {k.name}"
             action += f" (format: {k.doc}); then run {notebook_for(r.step)}"
         else:
-            action = f"run {notebook_for(r.step)} (or calibkit run --step {_inputs.SHORT_NAMES.get(r.step, r.step)})"
+            short = _inputs.SHORT_NAMES.get(r.step, r.step)
+            action = f"run {notebook_for(r.step)} (or calibkit run CELL --step {short})"
         todo.append((f"{r.step} {STEP_TITLES[r.step]}", why.get(r.step, "not run"), action))
     if not todo:
         return ""

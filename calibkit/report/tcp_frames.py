@@ -80,7 +80,8 @@ def tcp_frames_section(cell, result) -> str:
         out.append(verdict(v["touches"], "touch set: "
                            + ("no warnings" if v["touches"] else "see the warnings below")))
     out.append(image(cell, STEP, "touches.png", width="60%",
-                     caption="The touches: robot at each touch pose, the TCP frames and the residual of each touch from the fixed point (magnified)."))
+                     caption="The touches: robot at each touch pose, the TCP frames and the "
+                             "residual of each touch from the fixed point (magnified)."))
 
     # ---- checks
     out.append("=== Checks\n")
@@ -115,7 +116,9 @@ def tcp_frames_section(cell, result) -> str:
         out.append(verdict(bool(cad.get("ok")), f"CAD TCP touch-check (tolerance "
                            f"{fmt(cad.get('tol_mm'), 'mm')})"))
     out.append(image(cell, STEP, "sweep.png", width="80%",
-                     caption="Rotate-about-TCP check: tip positions about their mean from above (x–y) and the side (x–z), with the identified TCP and a deliberately wrong one."))
+                     caption="Rotate-about-TCP check: tip positions about their mean from above "
+                             "(x–y) and the side (x–z), with the identified TCP and a "
+                             "deliberately wrong one."))
 
     # ---- frames
     frames = d.get("frames") or {}

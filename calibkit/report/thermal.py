@@ -49,7 +49,8 @@ def warmup_section(cell, result) -> str:
                            fmt(r["tau_min"], "min", std=r.get("tau_std_min")),
                            fmt(r["rms_um"], "µm")] for r in per_axis]))
     out.append(image(cell, "02_warmup", "drift.png", width="100%",
-                     caption="Warm-up drift of the reference pose(s) per tracker axis with the fitted model (left) and its magnitude with the temperature (right)."))
+                     caption="Warm-up drift of the reference pose(s) per tracker axis with the "
+                             "fitted model (left) and its magnitude with the temperature (right)."))
     out.append(verdict(bool(s.get("warm")), "robot warm" if s.get("warm") else "robot not warm"))
     if d.get("recommendation"):
         out.append(Markup(f"{escape(d['recommendation'])}\n"))

@@ -86,7 +86,8 @@ def validate_section(cell, result) -> Markup:
         f"the nominal model (before) and with the calibrated model (after, compensated "
         f"targets); none of these poses was used to fit the model.\n\n")
     out.append(image(cell, STEP, "cube.png", width="55%",
-                     caption="The ISO 9283 test cube in the robot's workspace, the measuring plane and the poses P1–P5."))
+                     caption="The ISO 9283 test cube in the robot's workspace, the measuring "
+                             "plane and the poses P1–P5."))
     out.append(verdict(bool(s.get("meets_accuracy_goal")),
                        f"mean position error after calibration "
                        f"{fmt(s.get('mean_error_after_mm'), 'mm')} (before "
@@ -116,9 +117,11 @@ def validate_section(cell, result) -> Markup:
                "RD: distance P2–P4 (§7.4); mean error: mean distance of every attained pose from "
                "its command.\n\n")
     out.append(image(cell, STEP, "before_after.png", width="100%",
-                     caption="Pose accuracy AP and repeatability RP, nominal against calibrated, for each load and speed condition."))
+                     caption="Pose accuracy AP and repeatability RP, nominal against calibrated, "
+                             "for each load and speed condition."))
     out.append(image(cell, STEP, "clusters.png", width="100%",
-                     caption="Attained minus commanded position at P1–P5 on the measuring plane, nominal (top) and calibrated (bottom); +: command, x: barycentre."))
+                     caption="Attained minus commanded position at P1–P5 on the measuring plane, "
+                             "nominal (top) and calibrated (bottom); +: command, x: barycentre."))
     more = []
     if "load_shift_mm" in d:
         ls = d["load_shift_mm"]
@@ -163,10 +166,12 @@ def validate_section(cell, result) -> Markup:
         out.append("\nVirtual-cell settling scenario (joint elasticity with the true inertia, "
                    "damping ratio assumed); the peak includes the tracker's noise.\n\n")
         out.append(image(cell, STEP, "settling.png", width="80%",
-                     caption="Distance from the attained pose after the in-position instant, per speed, with the limit band (virtual-cell settling scenario)."))
+                     caption="Distance from the attained pose after the in-position instant, per "
+                             "speed, with the limit band (virtual-cell settling scenario)."))
     if "drift" in d:
         out.append(image(cell, STEP, "drift.png", width="80%",
-                     caption="Pose accuracy and repeatability at P1 against the time from a cold start, nominal and calibrated (ISO 9283 §7.7)."))
+                     caption="Pose accuracy and repeatability at P1 against the time from a cold "
+                             "start, nominal and calibrated (ISO 9283 §7.7)."))
     if "real_data" in d:
         rd = d["real_data"]
         cubes = rd.get("cubes", [])
