@@ -13,7 +13,8 @@ typst = pytest.importorskip("typst")
 
 import calibkit.report as report  # noqa: E402
 from calibkit.cell import Cell  # noqa: E402
-from calibkit.report import build_report, escape, fmt, register_section, table  # noqa: E402
+from calibkit.report import escape, fmt, register_section, table  # noqa: E402
+from calibkit.report.builder import build_report  # noqa: E402
 
 DAY = dt.date(2025, 3, 14)
 
