@@ -11,6 +11,8 @@ Units: the plots in mm, s and h; the scene in m.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 
@@ -116,7 +118,12 @@ def plot_before_after(table: pd.DataFrame):
                            (ax2, "RP_max", "Pose repeatability RP (max over P1..P5)")):
         ax.bar(x - 0.2, table[f"{key}_before"], 0.4, color="#d62728", label="nominal")
         ax.bar(x + 0.2, table[f"{key}_after"], 0.4, color="#1f77b4", label="calibrated")
-        ax.set_xticks(x, [s.replace(", ", "\n") for s in table.index], fontsize=7)
+        # "100% load, 50% speed" -> "100 %\n50 %": the words go to the axis label, so that
+        # the tick labels of a narrow A4 panel do not run together
+        ticks = [re.sub(r"\s*(load|speed)\b", "", str(c)).replace(", ", "\n").replace("%", " %")
+                 .replace("  ", " ") for c in table.index]
+        ax.set_xticks(x, ticks, fontsize=7)
+        ax.set_xlabel("load (top) / speed (bottom), % of rated", fontsize=7)
         ax.set_ylabel("mm")
         ax.set_title(title, fontsize=9)
     legend_beside(ax2)
