@@ -15,7 +15,8 @@ Section modules placed in this package (``calibkit/report/<anything>.py``) are i
 automatically before a report is built; a module elsewhere registers its section when imported.
 A step without a registered section gets :func:`generic_section` (a table of its summary).
 
-Numbers are formatted here (:func:`fmt`), user strings are escaped (:func:`escape`), and the
+Numbers are formatted by :func:`calibkit.numbers.fmt` (re-exported here as :func:`fmt`; give it
+``std=`` for a value with its uncertainty), user strings are escaped (:func:`escape`), and the
 template (``report.typ``) only lays things out. :func:`build_report` lives in
 :mod:`calibkit.report.builder`.
 
