@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from calibkit.core.identification import describe_param
+from calibkit.core.numbers import limit
 from calibkit.report import (Markup, escape, fmt, generic_section, image, register_section,
                              table, verdict)
 
@@ -47,7 +48,10 @@ def identify_section(cell, result) -> Markup:
         ("calibrated", fmt(v.get("n")), fmt(v.get("rms_mm"), "mm"), fmt(v.get("mean_mm"), "mm"),
          fmt(v.get("max_mm"), "mm"))]))
     out.append("\n")
-    out.append(image(cell, "04_identify", "errors.png", width="90%"))
+    out.append(image(cell, "04_identify", "errors.png", width="100%",
+                     caption="Position error on the hold-out poses: nominal against calibrated "
+                             "(left, log scale) and the calibrated model's error per axis and "
+                             "pose (right)."))
     if s.get("forecast_validation_rms_mm") is not None:
         out.append(f"\nThe Collect step forecast a hold-out RMS of "
                    f"{fmt(s['forecast_validation_rms_mm'], 'mm')} for this plan; achieved "
@@ -56,7 +60,7 @@ def identify_section(cell, result) -> Markup:
     out.append("\n")
     out.append(verdict(bool(s.get("meets_goal")),
                        f"mean hold-out error {fmt(v.get('mean_mm'), 'mm')} against the goal "
-                       f"{fmt(goal, 'mm')}"))
+                       f"{limit(goal, 'mm')}"))
     removed = d.get("removed", {})
     if removed:
         out.append("\nParameters not identified, kept at nominal (unobservable from these poses, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from calibkit.core.numbers import limit
 from calibkit.report import Markup, fmt, image, register_section, table, verdict
 
 
@@ -21,7 +22,7 @@ def master_section(cell, result) -> str:
         applied = d.get("corrections_rad") or [0.0] * len(marks)
         out.append(f"== Reference marks\nEach joint jogged to its reference mark; the "
                    f"correction is reference − reading, its effect at the tool "
-                   f"|correction| × lever arm. Tolerance {fmt(tol, '°')}.\n")
+                   f"|correction| × lever arm. Tolerance {limit(tol, '°')}.\n")
         rows = []
         for k, r in enumerate(marks):
             a = after.get(r["joint"])
@@ -60,7 +61,10 @@ def master_section(cell, result) -> str:
             rows = [[r["pair"], fmt(r["angle_deg"], "°"), fmt(r["common_normal_mm"], "mm"),
                      "parallel" if r["parallel"] else ""] for r in cp["consecutive"]]
             out.append(table(["Axes", "Angle between", "Common normal", ""], rows))
-        out.append(image(cell, "01_master", "circles.png", width="95%"))
+        out.append(image(cell, "01_master", "circles.png", width="100%",
+                           caption="Each joint's sweep on its fitted circle (left) and the circle"
+                                   " residuals, radial and axial, against the joint travel "
+                                   "(right)."))
         for w in cp.get("warnings") or []:
             out.append(Markup(f"- {_esc(w)}\n"))
     nc = d.get("nominal_comparison")

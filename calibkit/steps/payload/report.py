@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from calibkit.core.numbers import limit
 from calibkit.report import Markup, code, escape, fmt, image, register_section, table, verdict
 
 __all__ = ["payload_section", "plot_trajectory", "plot_torque_fit", "plot_deflection",
@@ -19,6 +20,13 @@ STEP = "06_payload"
 #: Figure files of the step, as written by :func:`save_figures`.
 FIGURES = {"trajectory": "trajectory.png", "torque_fit": "torque_fit.png",
            "deflection": "deflection.png", "scene": "trajectory_scene.png"}
+#: Captions of the figures in the report.
+CAPTIONS = {"trajectory": "The excitation trajectory: joint positions, velocities and "
+                          "accelerations over time.",
+            "torque_fit": "Measured against predicted payload torques per joint (first 30 s); "
+                          "the residual σ of each joint at its lower right.",
+            "deflection": "Tool sag of the real payload per pose, and what a wrongly declared "
+                          "payload would leave uncompensated."}
 
 
 # ---------------------------------------------------------------------- figures
@@ -52,7 +60,9 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int | None = N
                 ax.axhline(-v, color=line.get_color(), lw=0.6, ls=":")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, axes[0], ncol=6)
     if hasattr(trajectory, "harmonics"):
         axes[-1].set_xlabel(f"time (s), one period of {trajectory.period_s:.3g} s "
                             f"(run {trajectory.periods}×)")
@@ -61,7 +71,9 @@ def plot_trajectory(trajectory, limits=None, joint_names=None, n: int | None = N
     else:
         axes[-1].set_xlabel("time (s) from the log's first row")
     fig.suptitle(title or "Trajectory")
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def plot_torque_fit(result, seconds: float | None = 30.0):
@@ -92,10 +104,14 @@ def plot_torque_fit(result, seconds: float | None = 30.0):
         ax.text(0.995, 0.05, f"residual σ {result.sigma[j]:.3g} N·m", transform=ax.transAxes,
                 ha="right", va="bottom", fontsize=7)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, axes[0], ncol=3)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(f"Torque fit ({result.method} method)")
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def plot_deflection(effect: dict, title: str = "Wrongly declared payload"):
@@ -109,10 +125,14 @@ def plot_deflection(effect: dict, title: str = "Wrongly declared payload"):
     ax.bar(k + 0.2, effect["error_mm"], 0.4, label="left uncompensated (wrong declaration)")
     ax.set_xlabel("pose")
     ax.set_ylabel("tool position (mm)")
-    ax.legend(fontsize=8)
+    from calibkit.plots import legend_outside
+
+    legend_outside(fig, ax, ncol=2)
     ax.grid(alpha=0.3, axis="y")
     ax.set_title(title, fontsize=10)
-    return fig
+    from calibkit.plots import for_a4
+
+    return for_a4(fig)
 
 
 def trajectory_scene(model, trajectory, n_frames: int = 120, title: str | None = None):
@@ -230,9 +250,14 @@ def _param_rows(data: dict):
     rows = []
     for key, (label, unit, scale, digits) in _LABELS.items():
         v, s = values.get(key), std.get(key)
-        rows.append((label, fmt(None if v is None else v * scale, unit, digits),
-                     "–" if s is None else "± " + fmt(s * scale, unit, digits),
-                     status.get(key, "–")))
+        from calibkit.core.numbers import undetermined
+
+        val = None if v is None else v * scale
+        sd = None if s is None else s * scale
+        st = status.get(key, "–")
+        if undetermined(sd, val) and st == "identified":
+            st = "not determined (σ > value)"
+        rows.append((label, fmt(val, unit, digits, std=sd), st))
     return rows
 
 
@@ -250,13 +275,13 @@ def payload_section(cell, result) -> Markup:
              "model errors).")
     out.append(f"{escape(intro)}\n\n")
     if d.get("params"):
-        out.append(table(["Parameter", "Value", "Uncertainty (1σ)", "Status"], _param_rows(d),
-                         columns="(auto, auto, auto, 1fr)"))
+        out.append(table(["Parameter", "Value ± 1σ", "Status"], _param_rows(d),
+                         columns="(auto, auto, 1fr)"))
     tol = cell.tolerances.get("payload_mass_tol_kg")
     m_std = s.get("mass_std_kg")
     if tol is not None and m_std is not None:
         out.append(verdict(m_std <= tol, f"Mass uncertainty {fmt(m_std, 'kg', 4)} "
-                                         f"(tolerance {fmt(tol, 'kg', 3)})."))
+                                         f"(tolerance {limit(tol, 'kg')})."))
     if "physically_consistent" in s:
         cons = d.get("consistency") or {}
         out.append(verdict(bool(s["physically_consistent"]),
@@ -319,7 +344,7 @@ def payload_section(cell, result) -> Markup:
             f"(compliance: {de.get('compliance_source', 'typical')}).") + "\n\n")
     for key in ("trajectory", "torque_fit", "deflection"):
         if (cell.path / "steps" / STEP / FIGURES[key]).is_file():
-            out.append(image(cell, STEP, FIGURES[key], width="90%"))
+            out.append(image(cell, STEP, FIGURES[key], width="100%", caption=CAPTIONS[key]))
     for w in (d.get("warnings") or [])[:6]:
         out.append(escape("Note: " + w) + "\n\n")
     return Markup("\n".join(out))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from calibkit.core.numbers import limit
 from calibkit.report import Markup, escape, fmt, image, register_section, table, verdict
 
 STEP = "05_tcp_frames"
@@ -70,15 +71,17 @@ def tcp_frames_section(cell, result) -> str:
     if "tcp_position" in v:
         out.append(verdict(v["tcp_position"], f"TCP position uncertainty "
                            f"{fmt(s.get('tcp_std_mm'), 'mm')} (tolerance "
-                           f"{fmt(tol.get('tcp_tol_mm'), 'mm')}, 1σ)"))
+                           f"{limit(tol.get('tcp_tol_mm'), 'mm')}, 1σ)"))
     if "tcp_orientation" in v:
         out.append(verdict(v["tcp_orientation"], f"TCP orientation uncertainty "
                            f"{fmt(s.get('tcp_rot_std_deg'), '°')} (tolerance "
-                           f"{fmt(tol.get('tcp_tol_deg'), '°')}, 1σ)"))
+                           f"{limit(tol.get('tcp_tol_deg'), '°')}, 1σ)"))
     if "touches" in v:
         out.append(verdict(v["touches"], "touch set: "
                            + ("no warnings" if v["touches"] else "see the warnings below")))
-    out.append(image(cell, STEP, "touches.png", width="70%"))
+    out.append(image(cell, STEP, "touches.png", width="60%",
+                     caption="The touches: robot at each touch pose, the TCP frames and the "
+                             "residual of each touch from the fixed point (magnified)."))
 
     # ---- checks
     out.append("=== Checks\n")
@@ -87,7 +90,7 @@ def tcp_frames_section(cell, result) -> str:
         crow.append(["rotate about the identified TCP: tip sweep", fmt(s["sweep_mm"], "mm")])
     if s.get("sweep_wrong_tcp_mm") is not None:
         wrong = (d.get("sweep_wrong") or {}).get("tcp_offset_mm")
-        crow.append(["… with a deliberately wrong TCP"
+        crow.append(["rotate about a deliberately wrong TCP: tip sweep"
                      + (f" ({fmt(wrong, 'mm')} off)" if wrong is not None else ""),
                      fmt(s["sweep_wrong_tcp_mm"], "mm")])
     cad = d.get("cad_check")
@@ -112,7 +115,10 @@ def tcp_frames_section(cell, result) -> str:
     if cad:
         out.append(verdict(bool(cad.get("ok")), f"CAD TCP touch-check (tolerance "
                            f"{fmt(cad.get('tol_mm'), 'mm')})"))
-    out.append(image(cell, STEP, "sweep.png", width="60%"))
+    out.append(image(cell, STEP, "sweep.png", width="80%",
+                     caption="Rotate-about-TCP check: tip positions about their mean from above "
+                             "(x–y) and the side (x–z), with the identified TCP and a "
+                             "deliberately wrong one."))
 
     # ---- frames
     frames = d.get("frames") or {}
@@ -128,7 +134,7 @@ def tcp_frames_section(cell, result) -> str:
         for key in ("base2world", "wobj2base"):
             if key in v:
                 out.append(verdict(v[key], f"{key} uncertainty {fmt(frames[key]['std_mm'], 'mm')}"
-                                   f" (tolerance {fmt(tol.get('frame_tol_mm'), 'mm')})"))
+                                   f" (tolerance {limit(tol.get('frame_tol_mm'), 'mm')})"))
     budget = d.get("budget")
     if budget and budget.get("link"):
         out.append("=== Error budget of the frame chain (at the TCP)\n")
@@ -218,7 +224,7 @@ def sweep_figure(sweep: dict, sweep_wrong: dict | None = None, title: str = "Rot
     import numpy as np
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, 3.2), dpi=120)
+    fig = Figure(figsize=(7.0, 3.4), dpi=120, layout="constrained")
     axs = fig.subplots(1, 2)
     sets = [("identified TCP", sweep, "#2ca02c")]
     if sweep_wrong is not None:
@@ -234,9 +240,12 @@ def sweep_figure(sweep: dict, sweep_wrong: dict | None = None, title: str = "Rot
     for ax in axs:
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=7, loc="best")
+    from calibkit.plots import legend_outside, tidy_ticks
+
+    for ax in axs:
+        tidy_ticks(ax, 5)
     fig.suptitle(f"{title}: tip positions about their mean", fontsize=9)
-    fig.tight_layout()
+    legend_outside(fig, axs[0], ncol=2)
     return fig
 
 

@@ -11,10 +11,13 @@ Units: the plots in mm, s and h; the scene in m.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 
 from calibkit.core import iso9283
+from calibkit.plots import for_a4, legend_beside
 from calibkit.steps.validate.cube import CubePlan
 from calibkit.steps.validate.result import ValidationRun
 
@@ -101,8 +104,7 @@ def plot_clusters(tests, cube: iso9283.TestCube | None = None):
         row[0].set_ylabel(f"{labels[1]} [mm]", fontsize=7)
     fig.suptitle("Attained minus command position on the measuring plane (+: command, "
                  "x: barycentre)", fontsize=9)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def plot_before_after(table: pd.DataFrame):
@@ -116,12 +118,16 @@ def plot_before_after(table: pd.DataFrame):
                            (ax2, "RP_max", "Pose repeatability RP (max over P1..P5)")):
         ax.bar(x - 0.2, table[f"{key}_before"], 0.4, color="#d62728", label="nominal")
         ax.bar(x + 0.2, table[f"{key}_after"], 0.4, color="#1f77b4", label="calibrated")
-        ax.set_xticks(x, [s.replace(", ", "\n") for s in table.index], fontsize=7)
+        # "100% load, 50% speed" -> "100 %\n50 %": the words go to the axis label, so that
+        # the tick labels of a narrow A4 panel do not run together
+        ticks = [re.sub(r"\s*(load|speed)\b", "", str(c)).replace(", ", "\n").replace("%", " %")
+                 .replace("  ", " ") for c in table.index]
+        ax.set_xticks(x, ticks, fontsize=7)
+        ax.set_xlabel("load (top) / speed (bottom), % of rated", fontsize=7)
         ax.set_ylabel("mm")
         ax.set_title(title, fontsize=9)
-    ax1.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    legend_beside(ax2)
+    return for_a4(fig)
 
 
 def plot_settling(settling: dict):
@@ -151,10 +157,9 @@ def plot_settling(settling: dict):
     ax.set_xlabel("time after the in-position instant [s]")
     ax.set_ylabel("distance from attained pose [mm]")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    legend_beside(ax, "below")
     ax.set_title("Pose stabilisation (virtual-cell settling scenario)", fontsize=9)
-    fig.tight_layout()
-    return fig
+    return for_a4(fig)
 
 
 def plot_drift(drifts: dict):
@@ -171,9 +176,8 @@ def plot_drift(drifts: dict):
     for ax in (ax1, ax2):
         ax.set_xlabel("time from cold [h]")
         ax.set_ylabel("mm")
-    ax1.legend(fontsize=7)
-    fig.tight_layout()
-    return fig
+    legend_beside(ax2)
+    return for_a4(fig)
 
 
 def save_figures(cell, run: ValidationRun, model) -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from calibkit.core.numbers import limit
 from calibkit.report import Markup, escape, fmt, image, register_section, table, verdict
 
 _MODEL_NAMES = {"first_order": "first order in time", "linear_temperature":
@@ -21,12 +22,12 @@ def warmup_section(cell, result) -> str:
         ["Series length", fmt(s.get("series_length_min"), "min")],
         ["Total drift over the series", fmt(s.get("total_drift_mm"), "mm")],
         ["Model chosen (by residuals)", _MODEL_NAMES.get(s.get("model"), s.get("model"))],
-        ["Time constant τ", f"{fmt(s.get('time_constant_min'), 'min')} ± "
-                            f"{fmt(s.get('time_constant_std_min'), 'min')}"],
+        ["Time constant τ", fmt(s.get("time_constant_min"), "min",
+                                std=s.get("time_constant_std_min"))],
         ["Remaining drift", f"{fmt(s.get('remaining_drift_mm'), 'mm')} (tolerance "
-                            f"{fmt(s.get('drift_tol_mm'), 'mm')})"],
+                            f"{limit(s.get('drift_tol_mm'), 'mm')})"],
         ["Drift rate", f"{fmt(s.get('drift_rate_per_min_mm'), 'mm', 4)}/min (tolerance "
-                       f"{fmt(s.get('rate_tol_per_min_mm'), 'mm', 4)}/min)"],
+                       f"{limit(s.get('rate_tol_per_min_mm'), 'mm')}/min)"],
         ["Time to warm from a cold start", fmt(s.get("time_to_warm_min"), "min")],
         ["Observed drift rate (end of series)",
          f"{fmt(s.get('observed_rate_per_min_mm'), 'mm', 4)}/min"],
@@ -40,12 +41,16 @@ def warmup_section(cell, result) -> str:
                            "chosen" if m["chosen"] else ""] for m in models]))
     per_axis = d.get("per_axis") or []
     if per_axis:
-        out.append(table(["Pose", "Axis", "Amplitude", "τ (own fit)", "RMS"],
+        out.append("Per pose and axis (an uncertainty larger than its value means the series "
+                   "does not determine that axis's drift: it barely moved):\n")
+        out.append(table(["Pose", "Axis", "Amplitude ± 1σ", "τ (own fit) ± 1σ", "RMS"],
                          [[str(r["pose"]), r["axis"],
-                           f"{fmt(r['amplitude_mm'], 'mm')} ± {fmt(r['amplitude_std_mm'], 'mm')}",
-                           f"{fmt(r['tau_min'], 'min')} ± {fmt(r['tau_std_min'], 'min')}",
+                           fmt(r["amplitude_mm"], "mm", std=r.get("amplitude_std_mm")),
+                           fmt(r["tau_min"], "min", std=r.get("tau_std_min")),
                            fmt(r["rms_um"], "µm")] for r in per_axis]))
-    out.append(image(cell, "02_warmup", "drift.png", width="95%"))
+    out.append(image(cell, "02_warmup", "drift.png", width="100%",
+                     caption="Warm-up drift of the reference pose(s) per tracker axis with the "
+                             "fitted model (left) and its magnitude with the temperature (right)."))
     out.append(verdict(bool(s.get("warm")), "robot warm" if s.get("warm") else "robot not warm"))
     if d.get("recommendation"):
         out.append(Markup(f"{escape(d['recommendation'])}\n"))
