@@ -22,16 +22,11 @@ everything that used it).
 
 from __future__ import annotations
 
-import datetime as _dt
-import functools
-import hashlib
 import io
 import json
-import math
 import os
 import re
 import shutil
-from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any, Iterable, Mapping
 
@@ -42,177 +37,12 @@ from calibkit import seal
 from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file  # noqa: F401 (re-exported)
 from calibkit.core.errors import CellError
 
-SCHEMA = "calibkit.result/1"
-CELL_SCHEMA = "calibkit.cell/1"
-RAW_INDEX_SCHEMA = "calibkit.raw-index/1"
-
-#: The steps in commissioning order ("master, warm up, identify, TCP, payload, validate").
-STEPS = ["01_master", "02_warmup", "03_collect", "04_identify",
-         "05_tcp_frames", "06_payload", "07_handeye", "08_validate"]
-
-STEP_TITLES = {
-    "01_master": "Mastering", "02_warmup": "Warm-up", "03_collect": "Measurement collection",
-    "04_identify": "Kinematic identification", "05_tcp_frames": "TCP and frames",
-    "06_payload": "Payload", "07_handeye": "Hand-eye", "08_validate": "ISO 9283 validation",
-}
-
-
-@dataclass(frozen=True)
-class Prerequisites:
-    """Upstream steps of a step: ``required`` must have run; ``optional`` are used if present."""
-
-    required: tuple[str, ...] = ()
-    optional: tuple[str, ...] = ()
-
-
-PREREQUISITES = {
-    "01_master": Prerequisites(),
-    "02_warmup": Prerequisites(optional=("01_master",)),
-    "03_collect": Prerequisites(optional=("01_master", "02_warmup")),
-    "04_identify": Prerequisites(required=("03_collect",), optional=("01_master", "02_warmup")),
-    "05_tcp_frames": Prerequisites(optional=("04_identify",)),
-    "06_payload": Prerequisites(optional=("04_identify", "05_tcp_frames")),
-    "07_handeye": Prerequisites(optional=("04_identify",)),  # the camera is on the flange: no TCP
-    "08_validate": Prerequisites(required=("04_identify",), optional=("05_tcp_frames",)),
-}
-
-#: Default tolerances written into a new cell.yaml (edit them there for a given cell).
-DEFAULT_TOLERANCES = {
-    "accuracy_goal_mm": 0.2,        # mean position error after calibration, on hold-out poses
-    "repeatability_goal_mm": 0.05,  # ISO 9283 RP the robot is expected to reach
-    "mastering_tol_deg": 0.02,      # largest acceptable encoder-zero error per joint
-    "warm_drift_mm_per_min": 0.002,  # reference-pose drift rate below which the robot is warm
-    "warm_remaining_drift_mm": 0.025,  # drift still to come (fitted) below which it is warm
-    "mastering_axis_tol_deg": 0.1,  # measured joint axis vs nominal: direction
-    "mastering_axis_tol_mm": 1.0,   # measured joint axis vs nominal: position
-    "tcp_tol_mm": 0.1,              # TCP position uncertainty (1 sigma)
-    "tcp_tol_deg": 0.05,            # TCP orientation uncertainty (1 sigma)
-    # the drawing's TCP references the physical flange; a flange-tracker calibration cannot
-    # place the model's flange along the last link better than ~0.5 mm: a CAD check catches a
-    # wrong drawing or a bent tool (mm), not tenths
-    "cad_tcp_tol_mm": 1.0,          # CAD TCP touch check: largest tip distance from their mean
-    "frame_tol_mm": 0.2,            # base / work-object frame position uncertainty
-    "payload_mass_tol_kg": 0.1,     # payload mass uncertainty
-    "payload_com_tol_mm": 2.0,      # payload centre-of-mass uncertainty
-    "handeye_tol_mm": 1.0,          # hand-eye translation residual
-    "handeye_tol_deg": 0.2,         # hand-eye rotation residual
-}
-
-#: The tool declarations a cell.yaml ``tool:`` section holds (:meth:`Cell.declared_tool`).
-TOOL_KEYS = ["tcp_xyz_mm", "tcp_rpy_deg", "mass_kg", "com_mm"]
-
-DEFAULT_INSTRUMENTS = {"tracker": {"kind": "laser_tracker", "mpe_um": 15.0, "mpe_um_per_m": 6.0}}
-
-
-def notebook_for(step: str) -> str:
-    """Path of the notebook that runs ``step``, relative to the repository root."""
-    return f"notebooks/{step}.ipynb"
-
-
-def _version() -> str:
-    import calibkit
-    return calibkit.__version__
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z")
-
-
-def sha256_bytes(data: bytes) -> str:
-    """Hex sha256 of ``data``."""
-    return hashlib.sha256(data).hexdigest()
-
-
-def to_jsonable(obj: Any, where: str = "value") -> Any:
-    """Convert ``obj`` (numpy arrays/scalars, tuples, Paths, dates...) to plain JSON types.
-
-    Non-finite floats (nan, inf) become ``None``. Anything else unsupported raises CellError
-    naming ``where`` (the key path inside the object).
-    """
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist(), where)
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v, f"{where}[{k!r}]") for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v, f"{where}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if isinstance(obj, (_dt.date, _dt.datetime)):
-        return obj.isoformat()
-    raise CellError(f"Cannot store a {type(obj).__name__} in a step result.", where=where,
-                    fix="convert it to numbers, strings, lists or dicts "
-                        "(large arrays go in arrays=).")
-
-
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as indented UTF-8 JSON to ``path`` atomically (:func:`atomic_write_bytes`)."""
-    text = json.dumps(to_jsonable(obj), indent=2, ensure_ascii=False, allow_nan=False)
-    return atomic_write_bytes(path, (text + "\n").encode("utf-8"))
-
-
-@dataclass(frozen=True)
-class Result:
-    """One step's result as read from ``steps/<step>/result.json``.
-
-    Attributes
-    ----------
-    step : str
-    summary : dict
-        Headline numbers (keys carry their unit as a suffix, e.g. ``rms_mm``).
-    data : dict
-        Everything else, JSON types.
-    provenance : dict
-        ``calibkit_version``, ``created`` (ISO UTC), ``inputs`` {raw name: sha256},
-        ``upstream`` {step: sha256 of its result.json}, ``model`` (sha256), ``parameters``.
-    path : Path
-        The result.json file.
-    sha256 : str
-        sha256 of result.json as read (what a downstream step records as its upstream).
-    """
-
-    step: str
-    summary: dict
-    data: dict
-    provenance: dict
-    path: Path
-    sha256: str
-    arrays_file: Path | None = None
-
-    @functools.cached_property
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The result's arrays (loaded on first access; empty dict if it has none)."""
-        if self.arrays_file is None:
-            return {}
-        try:
-            with np.load(self.arrays_file, allow_pickle=False) as npz:
-                return {k: npz[k] for k in npz.files}
-        except Exception as e:  # zip/npy format errors have no common base class
-            raise CellError(f"Cannot read the arrays file ({e}).", where=str(self.arrays_file),
-                            fix=f"re-run {notebook_for(self.step)}.") from None
-
-
-@dataclass(frozen=True)
-class StepStatus:
-    """One row of :meth:`Cell.status`: ``state`` is ``"done"``, ``"stale"`` or ``"not run"``."""
-
-    step: str
-    state: str
-    summary: dict
-    reason: str | None = None
-    created: str | None = None
-
-    @property
-    def notebook(self) -> str:
-        return notebook_for(self.step)
+from calibkit.procedure import (DEFAULT_INSTRUMENTS, DEFAULT_TOLERANCES,  # noqa: F401 (re-exported)
+                                PREREQUISITES, STEP_TITLES, STEPS, TOOL_KEYS, Prerequisites,
+                                notebook_for)
+from calibkit.records import (CELL_SCHEMA, RAW_INDEX_SCHEMA, SCHEMA, Result,  # noqa: F401
+                              StepStatus, _now, _version, atomic_write_json, sha256_bytes,
+                              to_jsonable)
 
 
 def _check_step(step: str) -> None:
@@ -438,43 +268,11 @@ class Cell:
         return accuracy_goal_mm(self)
 
     def declared_tool(self, keys: Iterable[str] | None = None) -> dict:
-        """What is declared for the mounted tool: the TCP of its drawing and the payload the
-        controller has been given.
+        """What is declared for the mounted tool (:func:`calibkit.cell_config.declared_tool`):
+        the drawing's TCP and the controller's payload, mm / deg / kg, plus ``source``."""
+        from calibkit.cell_config import declared_tool
 
-        From the ``tool:`` section of cell.yaml (``tcp_xyz_mm``, ``tcp_rpy_deg``, ``mass_kg``,
-        ``com_mm``); a virtual cell fills what it does not give with its own tool's
-        declarations (:func:`calibkit.sim.tool.declared_tool`: the drawing's TCP within the
-        tool's tolerance of the real one, the data sheet's payload).
-
-        Parameters
-        ----------
-        keys : iterable of str, optional
-            The declarations needed (default all four); CellError if one is missing.
-
-        Returns
-        -------
-        dict
-            The declarations (mm, deg, kg), plus ``source``.
-        """
-        keys = list(keys) if keys is not None else TOOL_KEYS
-        given = {k: v for k, v in (self.config.get("tool") or {}).items() if v is not None}
-        out = {}
-        if self.virtual_seed is not None:
-            from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
-
-            out = declared_tool(self.virtual_seed)
-        out.update(given)
-        if given:
-            out["source"] = "cell.yaml"
-        missing = [k for k in keys if out.get(k) is None]
-        if missing:
-            raise CellError(f"cell.yaml declares no {', '.join(missing)} for the tool.",
-                            where=str(self.path / "cell.yaml"),
-                            fix="`calibkit new ... --payload-kg --payload-com-mm --tcp-mm "
-                                "--tcp-rpy-deg`, or add the controller's declaration, e.g. `tool: "
-                                "{tcp_xyz_mm: [0, 0, 150], tcp_rpy_deg: [0, 0, 0], mass_kg: 2.5, "
-                                "com_mm: [0, 0, 60]}`, or give the notebook parameter.")
-        return out
+        return declared_tool(self, keys)
 
     def model_source(self) -> str:
         """Built-in model name, or absolute path of the model file in ``config/``."""

@@ -166,3 +166,45 @@ def tracker_rough_setup(cell) -> dict | None:
 
         return tape_measured_tracker(cell.model(), cell.virtual_seed)
     return None
+
+
+def declared_tool(cell, keys=None) -> dict:
+    """What is declared for the mounted tool: the TCP of its drawing and the payload the
+    controller has been given.
+
+    From the ``tool:`` section of cell.yaml (``tcp_xyz_mm``, ``tcp_rpy_deg``, ``mass_kg``,
+    ``com_mm``); a virtual cell fills what it does not give with its own tool's
+    declarations (:func:`calibkit.sim.tool.declared_tool`: the drawing's TCP within the
+    tool's tolerance of the real one, the data sheet's payload).
+
+    Parameters
+    ----------
+    keys : iterable of str, optional
+        The declarations needed (default all four); CellError if one is missing.
+
+    Returns
+    -------
+    dict
+        The declarations (mm, deg, kg), plus ``source``.
+    """
+    from calibkit.procedure import TOOL_KEYS
+
+    keys = list(keys) if keys is not None else TOOL_KEYS
+    given = {k: v for k, v in (cell.config.get("tool") or {}).items() if v is not None}
+    out = {}
+    if cell.virtual_seed is not None:
+        from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
+
+        out = declared_tool(cell.virtual_seed)
+    out.update(given)
+    if given:
+        out["source"] = "cell.yaml"
+    missing = [k for k in keys if out.get(k) is None]
+    if missing:
+        raise CellError(f"cell.yaml declares no {', '.join(missing)} for the tool.",
+                        where=str(cell.path / "cell.yaml"),
+                        fix="`calibkit new ... --payload-kg --payload-com-mm --tcp-mm "
+                            "--tcp-rpy-deg`, or add the controller's declaration, e.g. `tool: "
+                            "{tcp_xyz_mm: [0, 0, 150], tcp_rpy_deg: [0, 0, 0], mass_kg: 2.5, "
+                            "com_mm: [0, 0, 60]}`, or give the notebook parameter.")
+    return out

@@ -23,7 +23,7 @@ LAYERS = [
     ("io", ["calibkit.io"]),
     ("cell", ["calibkit.cell", "calibkit.cell_config", "calibkit.inputs", "calibkit.seal",
               "calibkit.calibrated", "calibkit.collected", "calibkit.controller",
-              "calibkit.headlines"]),
+              "calibkit.headlines", "calibkit.procedure", "calibkit.records"]),
     ("views", ["calibkit.viz", "calibkit.plots", "calibkit.report"]),
     ("sim", ["calibkit.sim"]),
     ("steps", ["calibkit.steps"]),
@@ -33,7 +33,7 @@ LAYERS = [
 ALLOWED = {
     # a virtual cell's engineer reads the virtual tool drawing / tape-measures the virtual
     # tracker when cell.yaml leaves them blank (lazy, only for cells created with --virtual)
-    ("calibkit.cell", "calibkit.sim.tool"),
+    ("calibkit.cell_config", "calibkit.sim.tool"),
     ("calibkit.cell_config", "calibkit.sim.setup"),
     # a training scenario's declared-payload mistake reaches notebook 06's parameters
     ("calibkit.steps.payload.step", "calibkit.workflow.scenarios"),
