@@ -197,7 +197,8 @@ def test_report_of_empty_cell(tmp_path):
 
 
 # ---- numbers, headlines, the first page, layout (issue 19) ------------------------------------
-from calibkit import headlines, numbers  # noqa: E402
+from calibkit import headlines  # noqa: E402
+from calibkit.core import numbers  # noqa: E402
 from calibkit.report import check  # noqa: E402
 
 
