@@ -3,7 +3,7 @@
 A real cell's settings are its own: the accuracy goal agreed with the customer, the measuring
 instrument and its MPE, the payload and TCP the controller declares, the hand-eye board, the
 site. ``calibkit new`` writes the ones given as options and leaves the others as marked blanks
-(``null``); the step that needs a blank raises a :class:`~calibkit.errors.CellError` naming the
+(``null``); the step that needs a blank raises a :class:`~calibkit.core.errors.CellError` naming the
 ``cell.yaml`` key and the ``calibkit new`` option (:func:`need`). A virtual cell keeps the
 defaults of the demo. Every key is documented in ``docs/cell_yaml.md``.
 """
@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 __all__ = ["OPTIONS", "need", "real_cell_sections", "parse_board", "parse_xyz", "site", "board",
            "accuracy_goal_mm", "instrument", "tracker_rough_setup", "annotate_yaml"]
@@ -166,3 +166,49 @@ def tracker_rough_setup(cell) -> dict | None:
 
         return tape_measured_tracker(cell.model(), cell.virtual_seed)
     return None
+
+
+def declared_tool(cell, keys=None) -> dict:
+    """What is declared for the mounted tool: the TCP of its drawing and the payload the
+    controller has been given.
+
+    From the ``tool:`` section of cell.yaml (``tcp_xyz_mm``, ``tcp_rpy_deg``, ``mass_kg``,
+    ``com_mm``); a virtual cell fills what it does not give with its own tool's
+    declarations (:func:`calibkit.sim.tool.declared_tool`: the drawing's TCP within the
+    tool's tolerance of the real one, the data sheet's payload).
+
+    Parameters
+    ----------
+    keys : iterable of str, optional
+        The declarations needed (default all four); CellError if one is missing.
+
+    Returns
+    -------
+    dict
+        The declarations (mm, deg, kg), plus ``source``.
+    """
+    from calibkit.procedure import TOOL_KEYS
+
+    keys = list(keys) if keys is not None else TOOL_KEYS
+    given = {k: v for k, v in (cell.config.get("tool") or {}).items() if v is not None}
+    out = {}
+    if cell.virtual_seed is not None:
+        from calibkit.sim.tool import declared_tool  # lazy: only virtual cells need the sim
+
+        out = declared_tool(cell.virtual_seed)
+        if cell.sealed:  # a course fault's wrong declaration reads like the real one
+            from calibkit.workflow.scenarios import sealed_declarations
+
+            out.update(sealed_declarations(cell))
+    out.update(given)
+    if given:
+        out["source"] = "cell.yaml"
+    missing = [k for k in keys if out.get(k) is None]
+    if missing:
+        raise CellError(f"cell.yaml declares no {', '.join(missing)} for the tool.",
+                        where=str(cell.path / "cell.yaml"),
+                        fix="`calibkit new ... --payload-kg --payload-com-mm --tcp-mm "
+                            "--tcp-rpy-deg`, or add the controller's declaration, e.g. `tool: "
+                            "{tcp_xyz_mm: [0, 0, 150], tcp_rpy_deg: [0, 0, 0], mass_kg: 2.5, "
+                            "com_mm: [0, 0, 60]}`, or give the notebook parameter.")
+    return out

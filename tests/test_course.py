@@ -11,13 +11,13 @@ import pytest
 import yaml
 
 from calibkit.cell import Cell
-from calibkit.cli import format_status, main
+from calibkit.workflow.cli import format_status, main
 from calibkit.course import findings as fnd
 from calibkit.course.cells import new_course, parse_faults
 from calibkit.course.grading import grade_course
 from calibkit.course.key import KEY_ENV, new_key, seal, unseal
-from calibkit.errors import CellError, DataError
-from calibkit.scenarios import SCENARIOS, apply_to_vcell, faults_of
+from calibkit.core.errors import CellError, DataError
+from calibkit.workflow.scenarios import SCENARIOS, apply_to_vcell, faults_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -128,7 +128,7 @@ def test_findings_record_and_refusals(tmp_path, capsys):
 
 def test_findings_go_with_the_accepted_result(tmp_path, monkeypatch):
     """Checklist.accept(findings=...): checked before, written only once the result is."""
-    from calibkit import ui
+    from calibkit.workflow import ui
 
     monkeypatch.setenv("CALIBKIT_AUTO_ACCEPT", "0")
     cell = Cell.create(tmp_path / "cell", robot="ur10e", virtual_seed=7)
@@ -209,7 +209,7 @@ def test_grading_a_headless_course(tmp_path, monkeypatch, capsys):
     # after the run: neither status nor the report names the fault or the robot's seed
     import datetime
 
-    from calibkit.report.builder import report_source
+    from calibkit.workflow.report_builder import report_source
 
     for text in (format_status(Cell.open(c1)),
                  report_source(Cell.open(c1), datetime.date(2026, 12, 20))):
@@ -256,7 +256,7 @@ def grade_trainee_of(course, name):
 def test_a_session_fault_strikes_the_collect_session_only(tmp_path):
     """tracker_bumped / loose_target happen during Collect's session, not in 02's warm-up run
     (which spans the same cell time from a cold start)."""
-    from calibkit.scenarios import apply_scenario, open_virtual_cell
+    from calibkit.workflow.scenarios import apply_scenario, open_virtual_cell
     from calibkit.workflow.virtual.collect import measure
 
     for name in ("tracker_bumped", "loose_target"):
@@ -274,7 +274,7 @@ def test_a_session_fault_strikes_the_collect_session_only(tmp_path):
         def spy(vcell):  # the Collect operator's own cell, with its session's fault
             got["v"] = vcell
             return vcell
-        import calibkit.scenarios as sc_mod
+        import calibkit.workflow.scenarios as sc_mod
         orig = sc_mod.apply_to_vcell
         try:
             sc_mod.apply_to_vcell = lambda c, v, session=None: spy(orig(c, v, session=session))

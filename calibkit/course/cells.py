@@ -24,7 +24,7 @@ from typing import Iterable, Mapping
 import numpy as np
 import yaml
 
-from calibkit.errors import CellError, DataError
+from calibkit.core.errors import CellError, DataError
 
 __all__ = ["COUNTS", "DEFAULT_POOL", "parse_faults", "draw_faults", "describe_fault",
            "new_course", "load_key"]
@@ -47,7 +47,7 @@ def parse_faults(spec: str | Iterable[str] | None) -> tuple[list[int], list[str]
     names give the pool (default :data:`DEFAULT_POOL`). ``--faults bad_tcp`` alone: every
     trainee gets that one fault (at a drawn size).
     """
-    from calibkit.scenarios import SCENARIOS
+    from calibkit.workflow.scenarios import SCENARIOS
 
     items = [t.strip() for t in (spec.split(",") if isinstance(spec, str) else spec or ())
              if t and t.strip()]
@@ -91,7 +91,7 @@ def describe_fault(name: str, size: Mapping | None = None) -> str:
 
 def draw_faults(rng: np.random.Generator, n_faults: int, pool: list[str]) -> list[dict]:
     """``n_faults`` different faults from ``pool`` (different causes), each with a drawn size."""
-    from calibkit.scenarios import SCENARIOS, draw_params
+    from calibkit.workflow.scenarios import SCENARIOS, draw_params
 
     order = list(rng.permutation(pool))
     out, causes = [], set()

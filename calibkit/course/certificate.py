@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 
 __all__ = ["build_pdf", "typst_source"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["configure", "run", "configure_findings", "run_findings"]
 

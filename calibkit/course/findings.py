@@ -20,7 +20,7 @@ import datetime as _dt
 import json
 from typing import Mapping
 
-from calibkit.errors import DataError
+from calibkit.core.errors import DataError
 
 __all__ = ["CAUSES", "SCHEMA", "parse", "record", "read", "all_findings"]
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibkit.errors import CalibkitError
+from calibkit.core.errors import CalibkitError
 
 __all__ = ["EVIDENCE", "grade_trainee", "grade_course", "class_summary", "format_table"]
 
@@ -87,7 +87,7 @@ def _ev_tracker(cell, size):
 def _ev_leak(cell, size):
     from calibkit import inputs
     from calibkit.io import read_measurements
-    from calibkit.ui import _pose_overlap
+    from calibkit.workflow.checklist_items import _pose_overlap
 
     inputs.load_all()
     files = {r: inputs.inputs(cell, "03_collect", "measurements", role=r)
@@ -231,7 +231,7 @@ def grade_trainee(course: str | os.PathLike, entry: dict) -> dict:
 
 def class_summary(grades: list[dict]) -> list[str]:
     """The trainer's view of where the class struggled (lines of text)."""
-    from calibkit.scenarios import SCENARIOS
+    from calibkit.workflow.scenarios import SCENARIOS
 
     lines, per = [], {}
     for g in grades:

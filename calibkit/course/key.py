@@ -38,7 +38,7 @@ import os
 import secrets
 from pathlib import Path
 
-from calibkit.errors import CellError
+from calibkit.core.errors import CellError
 
 __all__ = ["KEY_ENV", "KEY_FILE", "new_key", "seal", "unseal", "find_key", "write_key",
            "read_key", "sealed_payload"]

@@ -1,11 +1,11 @@
 """Readers and writers of real instrument and robot formats; units are converted here.
 
 Every measurement reader returns ``(raw, ms)``: the table as parsed (file units, never
-modified) and a :class:`~calibkit.measurements.MeasurementSet` in SI units whose ``meta``
+modified) and a :class:`~calibkit.core.measurements.MeasurementSet` in SI units whose ``meta``
 records what the reader assumed (``units``, ``conventions``, ``columns`` — internal name →
 file column, ``ignored_columns``, ``non_finite`` and ``warnings``). Rows with missing or
-non-finite values are kept and reported; :func:`calibkit.cleaning.clean` excludes them with a
-reason. Bad input raises :class:`~calibkit.errors.DataError` naming the file, row and column.
+non-finite values are kept and reported; :func:`calibkit.core.cleaning.clean` excludes them with a
+reason. Bad input raises :class:`~calibkit.core.errors.DataError` naming the file, row and column.
 
 =========================  ==============================================================
 ``read_measurements``      sniff the format (calibkit / IPA / FIGAROH) and read

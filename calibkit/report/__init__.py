@@ -15,9 +15,10 @@ Section modules placed in this package (``calibkit/report/<anything>.py``) are i
 automatically before a report is built; a module elsewhere registers its section when imported.
 A step without a registered section gets :func:`generic_section` (a table of its summary).
 
-Numbers are formatted here (:func:`fmt`), user strings are escaped (:func:`escape`), and the
+Numbers are formatted by :func:`calibkit.core.numbers.fmt` (re-exported here as :func:`fmt`; give it
+``std=`` for a value with its uncertainty), user strings are escaped (:func:`escape`), and the
 template (``report.typ``) only lays things out. :func:`build_report` lives in
-:mod:`calibkit.report.builder`.
+:mod:`calibkit.workflow.report_builder`.
 
 Summary keys carry their unit as a suffix (``rms_mm``, ``max_zero_error_deg``, ``drift_um``,
 ``time_to_warm_min``, ``mass_kg``, ``temperature_C``...): see :data:`UNIT_SUFFIXES`.
@@ -25,27 +26,17 @@ Summary keys carry their unit as a suffix (``rms_mm``, ``max_zero_error_deg``, `
 
 from __future__ import annotations
 
-import math
 import re
 from typing import Any, Callable, Iterable, Sequence
 
-import numpy as np
+from calibkit.core.numbers import (MINUS, UNIT_SUFFIXES, fix_uncertainties, fmt,  # noqa: F401
+                              split_key, vector)
 
 SectionFn = Callable[[Any, Any], str]
 SECTIONS: dict[str, SectionFn] = {}
 
-#: summary-key suffix -> (unit shown, default decimals)
-UNIT_SUFFIXES = {
-    "mm": ("mm", 3), "um": ("µm", 1), "m": ("m", 4), "deg": ("°", 4), "mdeg": ("m°", 1),
-    "mrad": ("mrad", 3), "urad": ("µrad", 1), "rad": ("rad", 5), "s": ("s", 1), "min": ("min", 1),
-    "h": ("h", 2), "kg": ("kg", 3), "g": ("g", 1), "C": ("°C", 2), "pct": ("%", 1),
-    "px": ("px", 3), "N": ("N", 2), "Nm": ("N·m", 3), "kgm2": ("kg·m²", 5),
-}
-_DIGITS_BY_UNIT = {u: d for u, d in UNIT_SUFFIXES.values()}
-_NO_SPACE_UNITS = {"°", "%", "m°"}
 # Markup-significant characters of typst (escaping any other ASCII punctuation is harmless too).
 _SPECIAL = set("\\#$*_@<>`[]~/\"'=-+.")
-MINUS = "\u2212"
 
 
 class Markup(str):
@@ -71,10 +62,14 @@ def escape(text: Any) -> Markup:
 
     Backslash-escapes ``\\ # $ * _ @ < > ` [ ] ~ / " ' = - + .`` (so no heading, list, label,
     math, comment, smart quote or dash shorthand is triggered) and turns newlines into line breaks.
+    A "value ± uncertainty" whose uncertainty is at least the value is rewritten as
+    :func:`calibkit.core.numbers.fix_uncertainties` flags it.
     """
     if isinstance(text, Markup):
         return text
     s = str(text).replace("\r\n", "\n").replace("\r", "\n")
+    if "±" in s:  # a message from step code: an uncertainty larger than its value is flagged
+        s = fix_uncertainties(s)
     out = []
     for ch in s:
         if ch in _SPECIAL:
@@ -92,73 +87,19 @@ def typst_str(text: Any) -> str:
     return f'"{s}"'
 
 
-def fmt(value: Any, unit: str | None = None, digits: int | None = None) -> str:
-    """Format a number for the report (and the ``calibkit status`` table).
-
-    Parameters
-    ----------
-    value : float, int, bool, str, None or sequence of these
-        None and non-finite floats give "–"; bools "yes"/"no"; strings are returned as they are.
-    unit : str, optional
-        Shown after the number ("mm", "°", "µm", ...), with a no-break space (none before ° and %).
-    digits : int, optional
-        Decimals (default by unit: mm 3, µm 1, ° 4, ... else 3). Magnitudes below ``10**-digits``
-        or from 1e6 on are shown in scientific notation.
-
-    Returns
-    -------
-    str
-        Plain text (escape it before putting it in markup; :func:`table` does). Negative numbers
-        use the minus sign U+2212, as typst typesets them.
-    """
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return ", ".join(fmt(v, None, digits) for v in np.asarray(value, dtype=object).ravel()) + (
-            f"\u00a0{unit}" if unit else "")
-    if isinstance(value, (bool, np.bool_)):
-        text = "yes" if value else "no"
-    elif value is None:
-        text = "–"
-    elif isinstance(value, (int, np.integer)):
-        text = str(int(value))
-    elif isinstance(value, (float, np.floating)):
-        v = float(value)
-        d = digits if digits is not None else _DIGITS_BY_UNIT.get(unit, 3)
-        if not math.isfinite(v):
-            text = "–"
-        elif v != 0 and (abs(v) < 10.0 ** -d or abs(v) >= 1e6):
-            text = f"{v:.2e}"
-        else:
-            text = f"{v:.{d}f}"
-            if float(text) == 0:
-                text = text.lstrip("-")
-    else:
-        return str(value)
-    text = text.replace("-", MINUS)
-    if unit and text != "–":
-        text += unit if unit in _NO_SPACE_UNITS else "\u00a0" + unit
-    return text
-
-
-def split_key(key: str) -> tuple[str, str | None, int | None]:
-    """Split a summary key into (label, unit, digits): ``"rms_mm"`` -> ``("rms", "mm", 3)``."""
-    head, _, suffix = key.rpartition("_")
-    if head and suffix in UNIT_SUFFIXES:
-        unit, digits = UNIT_SUFFIXES[suffix]
-        return head.replace("_", " "), unit, digits
-    return key.replace("_", " "), None, None
-
-
 def format_summary_item(key: str, value: Any) -> tuple[str, str]:
     """(label, formatted value) of one summary entry, unit taken from the key suffix."""
     label, unit, digits = split_key(key)
     return label, fmt(value, unit, digits)
 
 
-def headline(summary: dict, n: int = 3) -> str:
-    """The first ``n`` summary entries as ``"label value, label value"`` (plain text)."""
-    items = [format_summary_item(k, v) for k, v in list(summary.items())[:n]]
-    more = " …" if len(summary) > n else ""
-    return ", ".join(f"{label} {text}" for label, text in items) + more
+def headline(summary: dict, n: int = 3, step: str | None = None) -> str:
+    """A step's summary in one sentence with units (:func:`calibkit.headlines.headline`); without
+    ``step`` (or for an unknown summary) its first ``n`` quantities and how many more there are."""
+    from calibkit.headlines import generic_headline
+    from calibkit.headlines import headline as _headline
+
+    return _headline(step, summary) if step else generic_headline(summary, n)
 
 
 def _cell(c: Any) -> str:
@@ -194,13 +135,18 @@ def code(text: Any) -> Markup:
     return Markup(f"#raw({typst_str(text)})")
 
 
-def image(cell, step: str, filename: str, width: str = "100%") -> Markup:
-    """Markup including the PNG/SVG ``steps/<step>/<filename>`` of ``cell`` (root = cell folder)."""
+def image(cell, step: str, filename: str, width: str = "100%",
+          caption: str | None = None) -> Markup:
+    """A captioned figure: the PNG/SVG ``steps/<step>/<filename>`` of ``cell`` (root = cell
+    folder) at ``width`` of the text column, with ``caption`` (plain text; default: the file
+    name, so that no figure goes uncaptioned)."""
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._\-]*", filename):
         raise ValueError(f"invalid figure file name {filename!r}")
     if not (cell.path / "steps" / step / filename).is_file():
         return Markup(f"_(figure {escape(filename)} is missing)_\n")
-    return Markup(f'#image("/steps/{step}/{filename}", width: {width})\n')
+    cap = escape(caption if caption else f"{step}: {filename}")
+    return Markup(f'#figure(image("/steps/{step}/{filename}", width: {width}), '
+                  f'caption: [{cap}])\n')
 
 
 def verdict(ok: bool, text: Any) -> Markup:
@@ -221,8 +167,7 @@ def section_for(step: str) -> SectionFn:
     return SECTIONS.get(step, generic_section)
 
 
-from calibkit.report.builder import build_report  # noqa: E402  (needs the helpers above)
 
-__all__ = ["SECTIONS", "Markup", "build_report", "code", "escape", "fmt", "format_summary_item",
+__all__ = ["SECTIONS", "Markup", "code", "escape", "fmt", "format_summary_item",
            "generic_section", "headline", "image", "register_section", "section_for", "split_key",
            "table", "typst_str", "verdict"]

@@ -37,7 +37,7 @@ def kinematic_error_mm(cell, n_poses: int = 60, seed: int = 0) -> dict | None:
         ``rms_mm``, ``max_mm``, ``nominal_rms_mm``; None without a step 04 result.
     """
     from calibkit.calibrated import calibration
-    from calibkit.identify.compliance import gravity_torques
+    from calibkit.core.identification.compliance import gravity_torques
     from calibkit.workflow.virtual.collect import open_plain
 
     cal = calibration(cell)
@@ -87,7 +87,7 @@ def cell_truth(cell) -> dict:
            "mass_kg": float(tool["mass_kg"]), "com_mm": np.asarray(tool["com"], float) * 1e3,
            "cam2flange": None}
     if cell.has_result("07_handeye"):
-        from calibkit.handeye.config import board_for_cell, setup_for_cell
+        from calibkit.steps.handeye.config import board_for_cell, setup_for_cell
         from calibkit.sim.camera import default_intrinsics, make_rig
         from calibkit.workflow.virtual.collect import open_plain
 
@@ -113,7 +113,7 @@ def usable_seed(robot: str, seed: int) -> bool:
     """Whether the virtual cell of ``seed`` places its tracker within
     :data:`MAX_TRACKER_DISTANCE_M` of the robot base (``calibkit course new`` draws seeds
     until one is)."""
-    from calibkit.kinematics import load_model
+    from calibkit.core.kinematics import load_model
     from calibkit.sim import VirtualCell
 
     v = VirtualCell(load_model(robot), seed=int(seed))
