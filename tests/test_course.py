@@ -212,7 +212,7 @@ def test_grading_a_headless_course(tmp_path, monkeypatch, capsys):
     from calibkit.workflow.report_builder import report_source
 
     for text in (format_status(Cell.open(c1)),
-                 report_source(Cell.open(c1), datetime.date(2026, 12, 20))):
+                 report_source(Cell.open(c1), datetime.date(2026, 12, 20))[0]):
         assert "wrong_zero" not in text and not re.search(r"seed\W*7\b", text)
     # what the trainee's mastering saw: joint 1 corrected by the drawn angle
     m = Cell.open(c1).read_result("01_master").data

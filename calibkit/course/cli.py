@@ -1,5 +1,5 @@
 """The ``calibkit course`` and ``calibkit findings`` subcommands (registered in
-:mod:`calibkit.cli`)::
+:mod:`calibkit.workflow.cli`)::
 
     calibkit course new COURSE --trainees N|NAME,... [--faults none,one,two|NAME,...] [--seed S]
     calibkit course grade COURSE [--out DIR] [--date YYYY-MM-DD] [--no-pdf]
