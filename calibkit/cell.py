@@ -230,10 +230,10 @@ class Cell:
     @property
     def virtual_seed(self) -> int | None:
         """Seed of the virtual cell, or None for a real cell (a course cell's sealed seed is
-        unsealed with the course key: :mod:`calibkit.course.key`)."""
+        unsealed with the course key: :mod:`calibkit.workflow.course.key`)."""
         v = self.config.get("virtual")
         if isinstance(v, dict) and "sealed" in v:
-            from calibkit.course.key import sealed_payload
+            from calibkit.workflow.course.key import sealed_payload
 
             return int(sealed_payload(self)["seed"])
         return int(v["seed"]) if isinstance(v, dict) and "seed" in v else None

@@ -12,10 +12,10 @@ import yaml
 
 from calibkit.cell import Cell
 from calibkit.workflow.cli import format_status, main
-from calibkit.course import findings as fnd
-from calibkit.course.cells import new_course, parse_faults
-from calibkit.course.grading import grade_course
-from calibkit.course.key import KEY_ENV, new_key, seal, unseal
+from calibkit.workflow.course import findings as fnd
+from calibkit.workflow.course.cells import new_course, parse_faults
+from calibkit.workflow.course.grading import grade_course
+from calibkit.workflow.course.key import KEY_ENV, new_key, seal, unseal
 from calibkit.core.errors import CellError, DataError
 from calibkit.workflow.scenarios import SCENARIOS, apply_to_vcell, faults_of
 
@@ -164,8 +164,8 @@ def test_status_of_a_course_cell_needs_no_key(tmp_path, monkeypatch):
 def test_a_declared_remedy_is_graded_as_applied(tmp_path):
     """wrong_payload: found at 06 and the true payload declared in cell.yaml `tool:` → applied;
     the declaration then reads as the trainee's (cell.yaml), not the fault's."""
-    from calibkit.course.cells import load_key
-    from calibkit.course.grading import grade_trainee
+    from calibkit.workflow.course.cells import load_key
+    from calibkit.workflow.course.grading import grade_trainee
     from calibkit.sim.dynamics import demo_tool
 
     course = tmp_path / "c"
@@ -246,8 +246,8 @@ def test_grading_a_headless_course(tmp_path, monkeypatch, capsys):
 
 
 def grade_trainee_of(course, name):
-    from calibkit.course.cells import load_key
-    from calibkit.course.grading import grade_trainee
+    from calibkit.workflow.course.cells import load_key
+    from calibkit.workflow.course.grading import grade_trainee
 
     entry = next(e for e in load_key(course)["trainees"] if e["name"] == name)
     return grade_trainee(course, entry)

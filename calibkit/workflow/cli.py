@@ -332,9 +332,9 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---- course (training courses: calibkit/course/cli.py) ---------------------------------------
+# ---- course (training courses: calibkit/workflow/course/cli.py) ---------------------------------------
 def _configure_course(p: argparse.ArgumentParser) -> None:
-    from calibkit.course.cli import configure
+    from calibkit.workflow.course.cli import configure
 
     configure(p)
 
@@ -342,13 +342,13 @@ def _configure_course(p: argparse.ArgumentParser) -> None:
 @subcommand("course", "a training course: trainee cells with sealed faults, grading",
             _configure_course)
 def _course(args: argparse.Namespace) -> int:
-    from calibkit.course.cli import run
+    from calibkit.workflow.course.cli import run
 
     return run(args)
 
 
 def _configure_findings(p: argparse.ArgumentParser) -> None:
-    from calibkit.course.cli import configure_findings
+    from calibkit.workflow.course.cli import configure_findings
 
     configure_findings(p)
 
@@ -356,7 +356,7 @@ def _configure_findings(p: argparse.ArgumentParser) -> None:
 @subcommand("findings", "record a step's findings (what looked wrong, cause, action)",
             _configure_findings)
 def _findings(args: argparse.Namespace) -> int:
-    from calibkit.course.cli import run_findings
+    from calibkit.workflow.course.cli import run_findings
 
     return run_findings(args)
 

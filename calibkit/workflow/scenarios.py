@@ -41,7 +41,7 @@ Scenarios
 
 Sizes
 -----
-A training course (:mod:`calibkit.course`) draws a size per trainee (:attr:`Scenario.draw`:
+A training course (:mod:`calibkit.workflow.course`) draws a size per trainee (:attr:`Scenario.draw`:
 the wrong zero's joint and angle, the declared TCP's error, the declared payload's error, the
 tracker's displacement) and seals the faults in the trainee's cell (``virtual: {sealed: …}``);
 :func:`faults_of` returns them with their sizes, :func:`apply_to_vcell` applies them to the
@@ -85,7 +85,7 @@ class Scenario:
     parameters : dict step -> dict
         Notebook parameter overrides per step: what the engineer declares or plans wrongly.
     cause : str
-        The cause a trainee's finding names for it (:data:`calibkit.course.findings.CAUSES`).
+        The cause a trainee's finding names for it (:data:`calibkit.workflow.course.findings.CAUSES`).
     draw : callable or None
         ``draw(rng) -> size`` (dict of JSON numbers): a size for one trainee (None: no size).
     declares : callable or None
@@ -516,7 +516,7 @@ def faults_of(cell) -> list[tuple[Scenario, dict]]:
     """The cell's faults with their sizes: a course cell's sealed ones (unsealed with the course
     key), else the ``cell.yaml`` scenario at its fixed size, else none."""
     if getattr(cell, "sealed", False):
-        from calibkit.course.key import sealed_payload
+        from calibkit.workflow.course.key import sealed_payload
 
         return [(_check_name(f["name"]), dict(f.get("size") or {}))
                 for f in sealed_payload(cell)["faults"]]

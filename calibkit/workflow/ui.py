@@ -293,7 +293,7 @@ class Checklist:
             Button text.
         findings : dict or str, optional
             The engineer's findings (what looked wrong; suspected cause; action taken:
-            :func:`calibkit.course.findings.parse`), written with the result
+            :func:`calibkit.workflow.course.findings.parse`), written with the result
             (``steps/<step>/findings.json``) when it is accepted.
         facts : keyword arguments
             Passed to :meth:`update` first.
@@ -307,7 +307,7 @@ class Checklist:
         if facts:
             self.update(**facts)
         if findings is not None:  # checked now, written with the result
-            from calibkit.course import findings as _findings
+            from calibkit.workflow.course import findings as _findings
 
             parsed, inner = _findings.parse(findings), write
 

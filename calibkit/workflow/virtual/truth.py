@@ -1,4 +1,4 @@
-"""The virtual cell's truth, for grading a training course (:mod:`calibkit.course.grading`).
+"""The virtual cell's truth, for grading a training course (:mod:`calibkit.workflow.course.grading`).
 
 Only the trainer's grading reads this: it rebuilds the trainee's virtual cell (its sealed seed
 and faults, then the mastering corrections the trainee entered) and returns what the steps

@@ -70,7 +70,7 @@ def _trainee_page(g: dict, course: str, date: str) -> str:
 
 def typst_source(key: dict, grades: list[dict], summary: list[str], date: str) -> str:
     """The typst markup of the course PDF."""
-    from calibkit.course.grading import _row
+    from calibkit.workflow.course.grading import _row
     from calibkit.report import escape
 
     rows = [_row(g) for g in grades]

@@ -8,7 +8,7 @@ Layout::
       trainer/key.json     the answer key: each trainee's seed, faults and their sizes
       README.txt
 
-A trainee cell's ``cell.yaml`` holds ``virtual: {sealed: "ck1.…"}`` (:mod:`calibkit.course.key`):
+A trainee cell's ``cell.yaml`` holds ``virtual: {sealed: "ck1.…"}`` (:mod:`calibkit.workflow.course.key`):
 no seed, no scenario name, nothing of the truth. The trainer keeps ``trainer/`` away from the
 trainees (or moves it and sets ``$CALIBKIT_COURSE_KEY`` to the key file where the trainees'
 notebooks run: the virtual producers need the key to generate the measurements).
@@ -138,7 +138,7 @@ def new_course(course: str | os.PathLike, trainees: int | list[str], faults=None
         The answer key (as written to ``COURSE/trainer/key.json``).
     """
     from calibkit.cell import Cell, atomic_write_bytes, atomic_write_json
-    from calibkit.course.key import KEY_FILE, new_key, seal, write_key
+    from calibkit.workflow.course.key import KEY_FILE, new_key, seal, write_key
 
     course = Path(course)
     names = ([f"trainee_{i + 1:02d}" for i in range(int(trainees))]
@@ -183,7 +183,7 @@ def new_course(course: str | os.PathLike, trainees: int | list[str], faults=None
         entries.append({"name": name, "cell": f"trainees/{name}", "robot_seed": int(rseed),
                         "faults": fs})
     write_key(course, key)
-    answer = {"schema": "calibkit.course/1", "course": course.name, "seed": seed,
+    answer = {"schema": "calibkit.workflow.course/1", "course": course.name, "seed": seed,
               "robot": robot, "faults": {"counts": counts, "pool": pool},
               "created": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
               "trainees": entries}

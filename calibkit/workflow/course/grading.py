@@ -2,7 +2,7 @@
 
 Per trainee (:func:`grade_trainee`):
 
-- **faults**: for each sealed fault, whether a finding names its cause (:data:`calibkit.course.
+- **faults**: for each sealed fault, whether a finding names its cause (:data:`calibkit.workflow.course.
   findings.CAUSES`), at which step (its own step, or later), whether the step's data showed it
   (:data:`EVIDENCE`: e.g. the mastering's reference marks out of tolerance), so that a trainee
   who wrote "nothing wrong" where the data said otherwise is graded as having ignored it, and
@@ -195,7 +195,7 @@ def grade_trainee(course: str | os.PathLike, entry: dict) -> dict:
         ``passed``.
     """
     from calibkit.cell import STEPS, Cell
-    from calibkit.course.findings import all_findings
+    from calibkit.workflow.course.findings import all_findings
 
     cell = Cell.open(Path(course) / entry["cell"])
     found = all_findings(cell)
@@ -311,7 +311,7 @@ def grade_course(course: str | os.PathLike, out: str | os.PathLike | None = None
     import pandas as pd
 
     from calibkit.cell import atomic_write_bytes
-    from calibkit.course.cells import load_key
+    from calibkit.workflow.course.cells import load_key
 
     key = load_key(course)
     grades = []
@@ -332,7 +332,7 @@ def grade_course(course: str | os.PathLike, out: str | os.PathLike | None = None
     atomic_write_bytes(out / "summary.txt", ("\n".join(summary) + "\n").encode())
     path = None
     if pdf:
-        from calibkit.course.certificate import build_pdf
+        from calibkit.workflow.course.certificate import build_pdf
 
         date = date or _dt.date.today().isoformat()
         path = build_pdf(out / "grades.pdf", key, grades, summary, date)

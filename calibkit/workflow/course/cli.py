@@ -38,7 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.course_command == "new":
-        from calibkit.course.cells import new_course
+        from calibkit.workflow.course.cells import new_course
 
         t = args.trainees.strip()
         trainees = int(t) if t.isdigit() else [x.strip() for x in t.split(",") if x.strip()]
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"grade with: calibkit course grade {args.course}")
         return 0
     if args.course_command == "grade":
-        from calibkit.course.grading import format_table, grade_course
+        from calibkit.workflow.course.grading import format_table, grade_course
 
         res = grade_course(args.course, out=args.out, date=args.date, pdf=not args.no_pdf)
         print(format_table(res["grades"]))
@@ -81,7 +81,7 @@ def _ints(text, flag):
 
 
 def configure_findings(p: argparse.ArgumentParser) -> None:
-    from calibkit.course.findings import CAUSES
+    from calibkit.workflow.course.findings import CAUSES
 
     p.add_argument("cell", help="cell folder")
     p.add_argument("step", help="the step (01_master or master, ...)")
@@ -93,7 +93,7 @@ def configure_findings(p: argparse.ArgumentParser) -> None:
 
 def run_findings(args: argparse.Namespace) -> int:
     from calibkit.cell import Cell
-    from calibkit.course.findings import record
+    from calibkit.workflow.course.findings import record
 
     cell = Cell.open(args.cell)
     rec = record(cell, args.step, {"saw": args.saw, "cause": args.cause,
