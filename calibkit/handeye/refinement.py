@@ -204,6 +204,9 @@ class RefineResult:
     information: np.ndarray | None = field(default=None, repr=False)
     x: np.ndarray | None = field(default=None, repr=False)
     robot_sigma: tuple = (np.nan, np.nan)
+    weights: np.ndarray | None = field(default=None, repr=False)
+    redundancy: dict | None = None
+    solver: str = "bundle"
 
 
 def _std6(cov6: np.ndarray) -> np.ndarray:
@@ -214,7 +217,8 @@ def _std6(cov6: np.ndarray) -> np.ndarray:
 def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsics=None,
            target2cam=None, robot_sigma=(1e-4, np.radians(0.01)), sigma_px=None,
            sigma_cam=None, point=None, refine_intrinsics=False,
-           adapt_robot_sigma: bool = True, iterations: int = 6) -> RefineResult:
+           adapt_robot_sigma: bool = True, iterations: int = 6, solver: str = "bundle",
+           loss: str = "huber", f_scale: float = 3.0) -> RefineResult:
     """Nonlinear least-squares hand-eye refinement from a closed-form start.
 
     Unknowns: X, Y, and an error δ_i of every robot pose (6 per view, prior σ =
@@ -225,10 +229,14 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     the lateral position) is estimated from the residuals by ``iterations`` rounds of
     variance-component estimation.
 
-    Solved with scipy's ``least_squares`` (Levenberg-Marquardt) on a finite-difference
-    Jacobian that exploits the block structure (view i's residuals depend on δ_i only). Gross
-    outliers are expected to be gone already (screw congruence, per-view RMS); the covariance
-    is ``(JᵀJ)⁻¹`` scaled by the reduced χ² when it exceeds 1.
+    ``solver="bundle"`` (default, :mod:`calibkit.handeye.bundle`): analytic Jacobians,
+    the views' 6×6 blocks eliminated (Schur complement), Levenberg-Marquardt; the noise
+    levels (σ_px, σ_robot — or the board pose σ per camera axis) are variance components
+    estimated from the data, and a robust loss (``loss``, ``f_scale`` in σ) down-weights bad
+    corners. ``solver="finite-difference"``: the previous implementation (scipy's
+    ``least_squares`` on a block finite-difference Jacobian, σ_robot widened ×1.5 when the
+    robot errors fill their prior), kept as the benchmark's baseline. The covariance is
+    ``(JᵀJ)⁻¹`` scaled by the reduced χ² when it exceeds 1.
 
     Parameters
     ----------
@@ -262,6 +270,11 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
         fit; the σ used is in :attr:`RefineResult.robot_sigma`.
     iterations : int
         Rounds of noise-level estimation.
+    solver : {"bundle", "finite-difference"}
+    loss : {"huber", "soft_l1", "linear"}
+        Robust loss of the corner (or board pose) residuals (bundle solver).
+    f_scale : float
+        Residual, in σ, beyond which the robust loss down-weights (bundle solver).
 
     Returns
     -------
@@ -280,6 +293,24 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     if kind == "reprojection" and len(views) != len(F):
         raise DataError(f"{len(views)} views for {len(F)} robot poses.", where="refine",
                         fix="pass one view per valid robot pose, in the same order.")
+    if solver == "bundle":
+        from calibkit.handeye.bundle import bundle_refine
+
+        free = prob_free = []
+        if kind == "reprojection":
+            free = (list(INTRINSIC_NAMES) if refine_intrinsics is True else
+                    [] if not refine_intrinsics else [str(f) for f in refine_intrinsics])
+            prob_free = [f for f in free if f not in INTRINSIC_NAMES]
+        if prob_free:
+            raise DataError(f"Unknown intrinsic parameter(s) {prob_free}.", where="refine",
+                            fix=f"choose among {', '.join(INTRINSIC_NAMES)}.")
+        return bundle_refine(F, X0, Y0, setup, views, intrinsics, target2cam, robot_sigma,
+                             sigma_px, sigma_cam, point, free, loss, f_scale,
+                             estimate_robot_sigma=adapt_robot_sigma,
+                             rounds=max(iterations, 10))
+    if solver != "finite-difference":
+        raise DataError(f"Unknown refinement solver {solver!r}.", where="refine",
+                        fix="use 'bundle' or 'finite-difference'.")
     if kind == "pose":
         s_cam = (np.array([np.radians(0.05)] * 3 + [0.5e-3, 0.5e-3, 2e-3])
                  if sigma_cam is None else np.asarray(sigma_cam, float))
@@ -356,7 +387,7 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     return RefineResult(X, Y, _std6(cov[:6, :6]), _std6(cov[6:, 6:]), cov, rms,
                         float(s_px) if kind == "reprojection" else np.nan, s_cam, delta[:, :6],
                         kind, per, new_intr, int(sol.nfev), time.perf_counter() - t0, prob,
-                        info, x, (float(rs[0]), float(rs[1])))
+                        info, x, (float(rs[0]), float(rs[1])), solver="finite-difference")
 
 
 def robot_sigma_from_accuracy(accuracy_mm=None, lever_m: float = 0.6) -> tuple[float, float]:
