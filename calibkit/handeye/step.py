@@ -26,6 +26,7 @@ from calibkit.errors import DataError
 from calibkit.handeye.conventions import ConventionCheck, check_conventions
 from calibkit.handeye.data import _NAMES, _check_setup, check_inputs, transform_error
 from calibkit.handeye.diagnostics import MotionDiagnostics, diagnose_motions, require_observable
+from calibkit.handeye.holdout import kfold_loop_error
 from calibkit.handeye.outliers import OutlierReport, reject_outliers, screw_congruence
 from calibkit.handeye.refinement import INTRINSIC_NAMES, RefineResult, refine
 from calibkit.handeye.solvers import (ALL_METHODS, MethodResult, _best_closed_form,
@@ -82,6 +83,23 @@ class HandEyeResult:
     board_poses: object = None
     warnings: list = field(default_factory=list)
     model_used: str = ""
+    holdout: object = None
+
+    def holdout_table(self):
+        """k-fold hold-out loop error per method (median and RMS over the held-out views: the
+        board point in mm, the rotation in deg), calibkit last; ``ratio_*`` columns relate
+        each to the best closed form on the same folds."""
+        import pandas as pd
+
+        if self.holdout is None:
+            return pd.DataFrame()
+        h = self.holdout
+        t = h.table.copy()
+        t["ratio_position"] = t["position_median_mm"] / t.loc[h.best_position,
+                                                               "position_median_mm"]
+        t["ratio_rotation"] = t["rotation_median_deg"] / t.loc[h.best_rotation,
+                                                                "rotation_median_deg"]
+        return t.rename_axis(f"{h.k}-fold hold-out")
 
     def methods_table(self, reference=None):
         """Methods side by side: scatter of the board pose (mm, deg), reprojection RMS, and
@@ -158,6 +176,8 @@ class HandEyeResult:
              "max_axis_angle_deg": self.diagnostics.max_axis_angle_deg}
         if self.refined.kind == "reprojection":
             s["refined_reprojection_rms_px"] = self.refined.rms
+        if self.holdout is not None:
+            s.update(self.holdout.summary())
         if self.intrinsics is not None:
             s["intrinsics_rms_px"] = self.intrinsics.rms_px
         return s
@@ -208,11 +228,16 @@ class HandEyeResult:
                             "axis_residual_deg": {k: float(v) for k, v in self.conventions.table[
                                 "axis_residual_deg"].items()}},
             "refine": {"kind": self.refined.kind, "sigma_px": self.refined.sigma_px,
+                       "sigma_cam": (None if self.refined.sigma_cam is None else
+                                     [float(v) for v in self.refined.sigma_cam]),
+                       "solver": self.refined.solver, "seconds": self.refined.seconds,
                        "rms": self.refined.rms, "nfev": self.refined.nfev,
                        "robot_sigma_mm": self.refined.robot_sigma[0] * 1e3,
                        "robot_sigma_deg": float(np.degrees(self.refined.robot_sigma[1]))},
             "warnings": list(self.warnings), "model": self.model_used,
         }
+        if self.holdout is not None:
+            data["holdout"] = self.holdout.to_dict()
         if self.intrinsics is not None:
             it = self.intrinsics
             data["intrinsics"] = {**it.intrinsics.to_dict(), "rms_px": it.rms_px,
@@ -265,7 +290,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
                       methods: Sequence[str] = ALL_METHODS,
                       robot_sigma=(1e-4, np.radians(0.01)), reject: bool = True,
                       on_inconsistent: str = "raise", refine_intrinsics=True,
-                      intrinsics_result=None, model_used: str = "") -> HandEyeResult:
+                      intrinsics_result=None, model_used: str = "",
+                      holdout_folds: int = 4) -> HandEyeResult:
     """The hand-eye step from robot poses and board poses (and, better, the detections).
 
     Parameters
@@ -296,6 +322,9 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
         Kept in the result for the report.
     model_used : str
         Which kinematic model gave flange2base (for the record).
+    holdout_folds : int
+        k of the k-fold hold-out loop error of the refinement and of every closed form on
+        the same folds (:func:`calibkit.handeye.holdout.kfold_loop_error`); 0: skip it.
 
     Returns
     -------
@@ -382,6 +411,11 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
           if views is not None else np.nan)
     results.append(MethodResult("calibkit refined", "refined", ref.X, ref.Y, True, "",
                                 lr["position_rms_mm"], lr["rotation_rms_deg"], rp, ref.seconds))
+    hold = None
+    if holdout_folds and len(idx) >= 8:
+        hold = kfold_loop_error(Fu, Cu, setup, holdout_folds, point, views, intrinsics, methods,
+                                {"robot_sigma": robot_sigma,
+                                 "refine_intrinsics": free if views is not None else False})
     return HandEyeResult(setup, _NAMES[setup][0], _NAMES[setup][1], ref.X, ref.Y, ref.X_std,
                          results, best.name, ref, diag, conv, outl, status, used, lr,
-                         intrinsics_result, detections, bp, warns + notes, model_used)
+                         intrinsics_result, detections, bp, warns + notes, model_used, hold)
