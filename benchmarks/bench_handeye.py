@@ -41,8 +41,22 @@ from calibkit.sim.camera import capture_session, default_intrinsics, make_rig
 DATASETS = Path(__file__).resolve().parent.parent / "sample_data" / "public"
 
 
+def _free_intrinsics(intr_result):
+    import cv2
+
+    return [n for n in he.INTRINSIC_NAMES
+            if n != "k3" or not intr_result.flags & cv2.CALIB_FIX_K3]
+
+
 def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):
-    """Render one session, then solve it with each robot noise level; errors against the truth."""
+    """Render one session, then solve it with each robot noise level; errors against the truth.
+
+    Rows per method: every OpenCV closed form, ``calibkit refined`` (the step: bundle
+    adjustment), ``calibkit before (finite-difference)`` (the previous refinement from the same
+    start), ``calibkit pose-only`` (the step on the board poses alone, no corners) and
+    ``oracle: true intrinsics`` (the bundle adjustment with the camera's true intrinsics, fixed:
+    what the estimator reaches when the intrinsics are not estimated from the same images).
+    """
     model = calibkit.load_model("ur10e")
     cell = VirtualCell(model, seed=seed, config=SimConfig.error_free())
     rig = make_rig(cell, setup, intrinsics=default_intrinsics(*size), seed=seed)
@@ -52,32 +66,112 @@ def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):
     session, truth = capture_session(cell, rig, plan["q"])
     dets = vi.detect_boards(session.images, rig.board)
     intr = vi.calibrate_intrinsics(dets, rig.board)
+    free = _free_intrinsics(intr)
     rows, infos = [], []
     for label, robot_noise in noise_levels:
         st, sr = robot_noise
+        rs = (max(st, 1e-7), max(sr, 1e-7))
         noise = np.hstack([rng.normal(0, sr, (n_views, 3)), rng.normal(0, st, (n_views, 3))])
         F = truth["flange2base"] @ he.data._exp(noise)
         t0 = time.perf_counter()
         res = he.calibrate_handeye(F, setup=setup, detections=dets, intrinsics=intr.intrinsics,
-                                   board=rig.board, robot_sigma=(max(st, 1e-7), max(sr, 1e-7)),
-                                   intrinsics_result=intr)
+                                   board=rig.board, robot_sigma=rs, intrinsics_result=intr)
         dt = time.perf_counter() - t0
+        idx = np.flatnonzero(res.used)
+        Fu, Cu = F[idx], res.board_poses.target2cam[idx]
+        views = [(dets[i].object_points, dets[i].image_points) for i in idx]
+        start = next(m for m in res.methods if m.name == res.start)
+        before = he.refine(Fu, start.X, start.Y, setup, views=views, intrinsics=intr.intrinsics,
+                           target2cam=Cu, robot_sigma=rs, point=rig.board.center,
+                           refine_intrinsics=free, solver="finite-difference")
+        oracle = he.refine(Fu, start.X, start.Y, setup, views=views,
+                           intrinsics=rig.camera.intrinsics, target2cam=Cu, robot_sigma=rs,
+                           point=rig.board.center, refine_intrinsics=False)
+        pose_only = he.calibrate_handeye(F, res.board_poses.target2cam, setup, board=rig.board,
+                                         robot_sigma=rs, holdout_folds=0)
         # the robot-noise floor: the same robot poses with perfect board poses (no image noise)
-        floor = he.closed_form(F, truth["target2cam"], setup, point=rig.board.center)
+        Ct = truth["target2cam"][idx]
+        floor = he.closed_form(Fu, Ct, setup, point=rig.board.center)
         e = np.array([he.transform_error(m.X, rig.X_true) for m in floor if m.ok], float)
-        for m in res.methods:
+        ml = he.refine(Fu, start.X, start.Y, setup, target2cam=Ct, robot_sigma=rs,
+                       sigma_cam=np.full(6, 1e-8), point=rig.board.center, iterations=1)
+        e_ml = he.transform_error(ml.X, rig.X_true)
+        extra = [("calibkit before (finite-difference)", before), ("calibkit pose-only",
+                                                                     pose_only.refined),
+                 ("oracle: true intrinsics", oracle)]
+        for m in list(res.methods) + [he.MethodResult(n, "refined", r.X, r.Y, True, "", np.nan,
+                                                      np.nan, np.nan, r.seconds)
+                                      for n, r in extra]:
             rot, tr = he.transform_error(m.X, rig.X_true) if m.ok else (np.nan, np.nan)
             rows.append({"noise": label, "seed": seed, "method": m.name, "ok": m.ok,
                          "rot_deg": float(rot), "trans_mm": float(tr), "seconds": m.seconds})
+        hr = res.holdout.ratios() if res.holdout is not None else (np.nan, np.nan)
         infos.append({"noise": label, "seed": seed, "intr_rms_px": intr.rms_px,
                       "n_used": int(res.used.sum()), "solve_s": dt,
+                      "refine_s": res.refined.seconds, "before_s": before.seconds,
                       "std_rot_deg": float(np.linalg.norm(res.X_std[:3])),
                       "std_trans_mm": float(np.linalg.norm(res.X_std[3:])),
                       "cx_err_px": intr.intrinsics.cx - rig.camera.intrinsics.cx,
                       "cy_err_px": intr.intrinsics.cy - rig.camera.intrinsics.cy,
                       "start": res.start, "floor_rot_deg": float(e[:, 0].min()),
-                      "floor_trans_mm": float(e[:, 1].min())})
+                      "floor_trans_mm": float(e[:, 1].min()),
+                      "ml_floor_rot_deg": float(e_ml[0]), "ml_floor_trans_mm": float(e_ml[1]),
+                      "holdout_ratio_position": hr[0], "holdout_ratio_rotation": hr[1],
+                      "robot_sigma_mm": res.refined.robot_sigma[0] * 1e3,
+                      "robot_sigma_deg": float(np.degrees(res.refined.robot_sigma[1]))})
     return rows, infos
+
+
+def timing(setup: str = "eye_in_hand", sizes=(25, 100), seed: int = 0) -> pd.DataFrame:
+    """Seconds per refinement, before (finite-difference) and after (bundle adjustment), for
+    sessions of ``sizes`` views: the board corners of the virtual rig projected (true
+    intrinsics, 0.03 px noise) from poses around the planned ones, robot noise 0.1 mm / 0.01°."""
+    model = calibkit.load_model("ur10e")
+    cell = VirtualCell(model, seed=seed, config=SimConfig.error_free())
+    rig = make_rig(cell, setup, intrinsics=default_intrinsics(1280, 960), seed=seed)
+    rng = np.random.default_rng(seed)
+    plan = he.plan_views(model, 15, rig.X_nominal, rig.target_nominal, rig.board,
+                         rig.intrinsics_nominal, setup, rng=rng)
+    F0 = model.fk(plan["q"])
+    X = rig.X_true
+    Y = rig.target_true
+    K = rig.camera.intrinsics
+    rows = []
+    for n in sizes:
+        F = F0[rng.integers(0, len(F0), n)] @ he.data._exp(
+            np.hstack([rng.normal(0, 0.05, (n, 3)), rng.normal(0, 0.01, (n, 3))]))
+        C = _predict(F, X, Y, setup)
+        views = []
+        for c in C:
+            p = rig.board.corners @ c[:3, :3].T + c[:3, 3]
+            uv = vi.project_points(p, K.camera_matrix, K.dist_coeffs)
+            uv += rng.normal(0, 0.03, uv.shape)
+            ok = (p[:, 2] > 0) & (uv[:, 0] > 0) & (uv[:, 0] < K.width) & (uv[:, 1] > 0) & (
+                uv[:, 1] < K.height)
+            views.append((rig.board.corners[ok], uv[ok]))
+        Fn = F @ he.data._exp(np.hstack([rng.normal(0, np.radians(0.01), (n, 3)),
+                                         rng.normal(0, 1e-4, (n, 3))]))
+        X0 = X @ he.data._exp(rng.normal(0, 1e-3, 6))
+        Y0 = Y @ he.data._exp(rng.normal(0, 1e-3, 6))
+        for solver in ("finite-difference", "bundle"):
+            best = np.inf
+            for _ in range(1 if solver == "finite-difference" else 3):
+                r = he.refine(Fn, X0, Y0, setup, views=views, intrinsics=K, target2cam=C,
+                              point=rig.board.center, solver=solver,
+                              refine_intrinsics=["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"])
+                best = min(best, r.seconds)
+            rot, tr = he.transform_error(r.X, X)
+            rows.append({"views": n, "corners": sum(len(v[0]) for v in views), "solver": solver,
+                         "seconds": best, "rot_err_deg": float(rot), "trans_err_mm": float(tr)})
+    return pd.DataFrame(rows).set_index(["views", "solver"])
+
+
+def _predict(F, X, Y, setup):
+    from calibkit import se3
+
+    if setup == "eye_in_hand":
+        return se3.inverse(X) @ se3.inverse(F) @ Y
+    return se3.inverse(X) @ F @ Y
 
 
 def degenerate_sets(seeds: int) -> pd.DataFrame:
@@ -121,16 +215,30 @@ def real_figaroh() -> pd.DataFrame | None:
 
 
 def real_ipa() -> list:
-    """IPA UR10 tracker / T-Mac pairs (AX = YB, 'eye-to-hand' geometry)."""
+    """IPA UR10 tracker / T-Mac pairs (AX = YB, 'eye-to-hand' geometry); series C is a byte
+    copy of B (same file), so B and D only."""
     folder = DATASETS / "ipa-ur10"
     out = []
     if not folder.is_dir():
         return out
-    for series in ("B", "C", "D"):
+    for series in ("B", "D"):
         path = folder / f"calibration_handeye_{series}.csv"
         if path.is_file():
             out.append((series, he.ipa_handeye(path)))
     return out
+
+
+def _print_holdout(name: str, res) -> None:
+    h = res.holdout
+    if h is None:
+        return
+    rp, rr = h.ratios()
+    print(f"{name}: {h.k}-fold hold-out loop error (median over the held-out views)")
+    print(res.holdout_table()[["position_median_mm", "rotation_median_deg", "ratio_position",
+                               "ratio_rotation"]].round(4).to_string())
+    print(f"calibkit / best closed form on the same folds: translation {rp:.2f}x "
+          f"({h.best_position}), rotation {rr:.2f}x ({h.best_rotation}); goal <= 0.7x in both: "
+          f"{'MET' if rp <= 0.7 and rr <= 0.7 else 'NOT MET'}")
 
 
 def _table(df: pd.DataFrame) -> pd.DataFrame:
@@ -139,7 +247,7 @@ def _table(df: pd.DataFrame) -> pd.DataFrame:
         median_trans_mm=("trans_mm", "median"),
         p90_rot_deg=("rot_deg", lambda v: np.nanpercentile(v, 90)),
         p90_trans_mm=("trans_mm", lambda v: np.nanpercentile(v, 90)))
-    ocv = med.drop(index="calibkit refined")
+    ocv = med.loc[[m for m in med.index if m in he.ALL_METHODS]]
     med["rot_ratio"] = med["median_rot_deg"] / ocv["median_rot_deg"].min()
     med["trans_ratio"] = med["median_trans_mm"] / ocv["median_trans_mm"].min()
     return med
@@ -176,8 +284,15 @@ def main(argv=None) -> int:
         print(f"\n== {label}: error of X against the truth (median over seeds; ratio to the best "
               "OpenCV method of the same runs)")
         print(med.round(4).to_string())
-        ocv = med.drop(index="calibkit refined")
+        ocv = med.loc[[m for m in med.index if m in he.ALL_METHODS]]
         goal = k["rot_ratio"] <= 0.5 and k["trans_ratio"] <= 0.5
+        b = med.loc["calibkit before (finite-difference)"]
+        o = med.loc["oracle: true intrinsics"]
+        p = med.loc["calibkit pose-only"]
+        print(f"before (finite-difference refinement, same start): rotation {b['rot_ratio']:.2f}x, "
+              f"translation {b['trans_ratio']:.2f}x; pose-only (board poses, no corners): "
+              f"{p['rot_ratio']:.2f}x / {p['trans_ratio']:.2f}x; oracle with the true intrinsics: "
+              f"{o['rot_ratio']:.2f}x / {o['trans_ratio']:.2f}x")
         print(f"calibkit refined / best OpenCV: rotation {k['rot_ratio']:.2f}x (best "
               f"{ocv['median_rot_deg'].idxmin()}), translation {k['trans_ratio']:.2f}x (best "
               f"{ocv['median_trans_mm'].idxmin()}); goal <= 0.5x in both: "
@@ -187,14 +302,30 @@ def main(argv=None) -> int:
               f"= {sub['floor_rot_deg'].median() / ocv['median_rot_deg'].min():.2f}x / "
               f"{sub['floor_trans_mm'].median() / ocv['median_trans_mm'].min():.2f}x of the best "
               "OpenCV method on the images")
+        mlr, mlt = sub["ml_floor_rot_deg"].median(), sub["ml_floor_trans_mm"].median()
+        print(f"maximum-likelihood floor (the bundle adjustment on the true board poses): "
+              f"{mlr:.4f}° / {mlt:.4f} mm = {mlr / ocv['median_rot_deg'].min():.2f}x / "
+              f"{mlt / ocv['median_trans_mm'].min():.2f}x; calibkit refined / floor: "
+              f"{k['median_rot_deg'] / sub['floor_rot_deg'].median():.2f}x / "
+              f"{k['median_trans_mm'] / sub['floor_trans_mm'].median():.2f}x (closed-form floor), "
+              f"{k['median_rot_deg'] / mlr:.2f}x / {k['median_trans_mm'] / mlt:.2f}x (ML floor)")
         print(f"refined 1-sigma predicted (median norm): {sub['std_rot_deg'].median():.4f}° / "
-              f"{sub['std_trans_mm'].median():.4f} mm; solve {sub['solve_s'].median():.2f} s "
-              f"per session (all methods + refinement)")
+              f"{sub['std_trans_mm'].median():.4f} mm; robot σ estimated (median) "
+              f"{sub['robot_sigma_mm'].median():.4f} mm / {sub['robot_sigma_deg'].median():.4f}°")
+        print(f"seconds per refinement (median): bundle {sub['refine_s'].median():.3f} s, "
+              f"before (finite-difference) {sub['before_s'].median():.3f} s; whole step "
+              f"{sub['solve_s'].median():.2f} s (7 closed forms, refinement, 4-fold hold-out)")
+        print(f"4-fold hold-out loop error, calibkit / best closed form on the same folds "
+              f"(median over seeds): translation {sub['holdout_ratio_position'].median():.2f}x, "
+              f"rotation {sub['holdout_ratio_rotation'].median():.2f}x")
     i0 = inf[inf["noise"] == levels[0][0]]
     print(f"\nintrinsics RMS {i0['intr_rms_px'].median():.3f} px; principal point error "
           f"median |cx| {i0['cx_err_px'].abs().median():.3f} px, |cy| "
           f"{i0['cy_err_px'].abs().median():.3f} px (the principal point trades with the "
           "camera's rotation on the flange)")
+    print("\nSeconds per refinement, 8 intrinsics free (projected corners, best of 3; "
+          "before: one run):")
+    print(timing(args.setup).round(4).to_string())
     deg = degenerate_sets(args.seeds)
     rate = deg.groupby("set")[["detected", "raised"]].mean()
     print("\nDegenerate sets detected (share of seeds):")
@@ -205,11 +336,13 @@ def main(argv=None) -> int:
             print("\nFIGAROH UR10e, loop consistency per method (scatter of the board pose in the "
                   "base frame):")
             print(t.round(3).to_string())
+            _print_holdout("FIGAROH UR10e", he.figaroh_ur10_handeye(DATASETS / "figaroh-ur10"))
         for series, r in real_ipa():
             print(f"\nIPA UR10 series {series}: tracker2base / T-Mac2flange "
                   f"({r.conventions.message or 'conventions as given'})")
             print(r.methods_table()[["ok", "position_scatter_mm", "rotation_scatter_deg",
                                      "vs_refined_deg", "vs_refined_mm"]].round(3).to_string())
+            _print_holdout(f"IPA {series}", r)
     return 0
 
 
