@@ -106,6 +106,13 @@ def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):
             rows.append({"noise": label, "seed": seed, "method": m.name, "ok": m.ok,
                          "rot_deg": float(rot), "trans_mm": float(tr), "seconds": m.seconds})
         hr = res.holdout.ratios() if res.holdout is not None else (np.nan, np.nan)
+        # what no estimator can remove from the hold-out loop error: the truth's own loop error
+        # (each held-out view's robot and board pose noise)
+        t_rot, t_pos = he.transform_error(_predict(Fu, rig.X_true, rig.target_true, setup), Cu,
+                                          rig.board.center)
+        ht = res.holdout.table
+        h_floor = (np.median(t_pos) / ht.loc[res.holdout.best_position, "position_median_mm"],
+                   np.median(t_rot) / ht.loc[res.holdout.best_rotation, "rotation_median_deg"])
         infos.append({"noise": label, "seed": seed, "intr_rms_px": intr.rms_px,
                       "n_used": int(res.used.sum()), "solve_s": dt,
                       "refine_s": res.refined.seconds, "before_s": before.seconds,
@@ -117,6 +124,7 @@ def one_seed(seed: int, setup: str, n_views: int, size, noise_levels):
                       "floor_trans_mm": float(e[:, 1].min()),
                       "ml_floor_rot_deg": float(e_ml[0]), "ml_floor_trans_mm": float(e_ml[1]),
                       "holdout_ratio_position": hr[0], "holdout_ratio_rotation": hr[1],
+                      "holdout_truth_position": h_floor[0], "holdout_truth_rotation": h_floor[1],
                       "robot_sigma_mm": res.refined.robot_sigma[0] * 1e3,
                       "robot_sigma_deg": float(np.degrees(res.refined.robot_sigma[1]))})
     return rows, infos
@@ -317,7 +325,9 @@ def main(argv=None) -> int:
               f"{sub['solve_s'].median():.2f} s (7 closed forms, refinement, 4-fold hold-out)")
         print(f"4-fold hold-out loop error, calibkit / best closed form on the same folds "
               f"(median over seeds): translation {sub['holdout_ratio_position'].median():.2f}x, "
-              f"rotation {sub['holdout_ratio_rotation'].median():.2f}x")
+              f"rotation {sub['holdout_ratio_rotation'].median():.2f}x; the true X, Y score "
+              f"{sub['holdout_truth_position'].median():.2f}x / "
+              f"{sub['holdout_truth_rotation'].median():.2f}x (the held-out views' own noise)")
     i0 = inf[inf["noise"] == levels[0][0]]
     print(f"\nintrinsics RMS {i0['intr_rms_px'].median():.3f} px; principal point error "
           f"median |cx| {i0['cx_err_px'].abs().median():.3f} px, |cy| "

@@ -6,7 +6,8 @@ errors on the very views it is scored on). Here the views are split into k inter
 (view i in fold i mod k, so that a session recorded in order is spread over all folds); each
 fold is predicted from X and Y solved on the others: the board pose of a held-out view through
 the robot pose, ``target2cam = X⁻¹ · flange2base⁻¹ · Y`` (eye-in-hand; ``X⁻¹ · flange2base · Y``
-eye-to-hand), against the board pose measured in that view (solvePnP, or the pose file). The
+eye-to-hand), against the board pose measured in that view (solvePnP with the intrinsics the method uses —
+the refinement's own when it refined them — or the pose file). The
 loop error is the distance of the board point (its centre) in mm and the rotation angle in
 degrees; the figures are the median (and RMS) over all held-out views.
 
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calibkit.errors import CalibkitError
 from calibkit.handeye.data import transform_error
 from calibkit.handeye.solvers import ALL_METHODS, _best_closed_form, _predict_target2cam, closed_form
 
@@ -96,6 +98,21 @@ def folds(n: int, k: int = 4) -> list[np.ndarray]:
     return [np.arange(f, n, k) for f in range(k)]
 
 
+def _pnp(views, intrinsics, start):
+    """Board poses of ``views`` with ``intrinsics`` (solvePnP's LM from ``start``)."""
+    import cv2
+
+    out = np.array(start, float)
+    K, d = intrinsics.camera_matrix, intrinsics.dist_coeffs
+    for k, (obj, img) in enumerate(views):
+        rv0 = cv2.Rodrigues(out[k, :3, :3])[0]
+        rv, tv = cv2.solvePnPRefineLM(np.asarray(obj, float), np.asarray(img, float), K, d,
+                                      rv0, out[k, :3, 3].reshape(3, 1).copy())
+        out[k, :3, :3] = cv2.Rodrigues(rv)[0]
+        out[k, :3, 3] = tv.ravel()
+    return out
+
+
 def kfold_loop_error(flange2base, target2cam, setup: str = "eye_in_hand", k: int = 4,
                      point=None, views=None, intrinsics=None, methods=ALL_METHODS,
                      refine_kwargs: dict | None = None) -> HoldoutResult:
@@ -137,16 +154,21 @@ def kfold_loop_error(flange2base, target2cam, setup: str = "eye_in_hand", k: int
         vt = [views[i] for i in train] if views is not None else None
         results = closed_form(F[train], C[train], setup, methods, point, vt, intrinsics)
         sols = [(m.name, m.X, m.Y) for m in results if m.ok]
+        ref = None
         try:
             best = _best_closed_form(results)
             ref = refine(F[train], best.X, best.Y, setup, views=vt, intrinsics=intrinsics,
                          target2cam=C[train], point=point, **(refine_kwargs or {}))
             sols.append((CALIBKIT, ref.X, ref.Y))
-        except Exception:  # noqa: BLE001 - a fold that cannot be solved is reported as NaN
+        except (CalibkitError, np.linalg.LinAlgError):  # a fold that cannot be solved: NaN
             sols.append((CALIBKIT, np.full((4, 4), np.nan), np.full((4, 4), np.nan)))
         for name, X, Y in sols:
             pred = _predict_target2cam(F[test], X, Y, setup)
-            rot, pos = transform_error(pred, C[test], point)
+            Cm = C[test]
+            if name == CALIBKIT and views is not None and ref is not None and ref.intrinsics:
+                # measured with the camera model this method uses (the refined intrinsics)
+                Cm = _pnp([views[i] for i in test], ref.intrinsics, Cm)
+            rot, pos = transform_error(pred, Cm, point)
             for i, a, b in zip(test, pos, rot):
                 rows.append({"view": int(i), "fold": f, "method": name, "position_mm": float(a),
                              "rotation_deg": float(b)})
