@@ -101,6 +101,32 @@ def test_matrix_text_file(tmp_path):
     np.testing.assert_allclose(got.board, C, atol=1e-9)
 
 
+@pytest.mark.parametrize("per_line", [16, 32, 12])
+def test_matrix_text_file_one_matrix_or_one_view_per_line(tmp_path, per_line):
+    """Flattened matrices (row-major): one 4×4 per line, both 4×4 of a view per line, or 3×4
+    without the last row; mm detected and stated, no direction comment (found later)."""
+    F, C = _poses(5, 7), _poses(5, 8)
+    lines = []
+    for f, c in zip(F, C):
+        vals = []
+        for M in (f, c):
+            M = M.copy()
+            M[:3, 3] *= 1e3
+            vals.append(M[:3].ravel() if per_line == 12 else M.ravel())
+        if per_line == 32:
+            lines.append(" ".join(f"{v:.12g}" for v in np.concatenate(vals)))
+        else:
+            lines += [",".join(f"{v:.12g}" for v in v_) for v_ in vals]
+    p = tmp_path / "pairs.txt"
+    p.write_text("\n".join(lines) + "\n")
+    assert sniff_handeye_poses(p)
+    got = read_handeye_poses(p)
+    assert got.format == "matrices" and got.n == 5 and got.robot_direction is None
+    np.testing.assert_allclose(got.robot, F, atol=1e-9)
+    np.testing.assert_allclose(got.board, C, atol=1e-9)
+    assert any("translation in mm (detected" in n for n in got.notes)
+
+
 def test_public_formats_are_read(public_datasets):
     ipa = read_handeye_poses(public_datasets / "ipa-ur10" / "calibration_handeye_D.csv")
     assert ipa.format == "ipa" and ipa.setup == "eye_to_hand" and ipa.X_name == "tracker2base"
@@ -231,6 +257,13 @@ def test_real_cell_runs_notebook_on_the_sample_session(tmp_path):
     rot, tr = he.transform_error(X, _truth().X_true)
     assert rot < 0.1 and tr < 1.0, (rot, tr)
     assert res.summary["n_poses"] == 12 and res.summary["n_used"] >= 11
+    # honest validation: the 4-fold hold-out loop error, calibkit and the best closed form on
+    # the same folds (robot noise of the virtual UR10e: a few tenths of a mm at the board)
+    s = res.summary
+    assert s["holdout_folds"] == 4 and 0 < s["holdout_position_mm"] < 1.5
+    assert 0 < s["holdout_rotation_deg"] < 0.1
+    assert s["holdout_ratio_position"] < 1.3 and s["holdout_ratio_rotation"] < 1.3
+    assert set(res.data["holdout"]["methods"]) >= {"TSAI", "SHAH", "calibkit refined"}
     assert res.data["input_format"] == "calibkit"
     assert (cell.step_dir(STEP) / "board.pdf").is_file()
 

@@ -126,26 +126,29 @@ def project_with_jacobian(pc, K, d, free=()):
 
 
 class BundleState:
-    """Current estimate: X, Y (4, 4), intrinsics (K, d), robot pose errors δ (N, 6)."""
+    """Current estimate: X, Y (4, 4), intrinsics (K, d), robot pose errors δ (N, 6) and the
+    kinematic parameter errors θ (P,) (empty without a kinematic model)."""
 
-    def __init__(self, X, Y, K, d, delta):
+    def __init__(self, X, Y, K, d, delta, theta=None):
         self.X, self.Y = np.asarray(X, float), np.asarray(Y, float)
         self.K = None if K is None else np.asarray(K, float).copy()
         self.d = None if d is None else np.asarray(d, float).copy()
         self.delta = np.asarray(delta, float).copy()
+        self.theta = np.zeros(0) if theta is None else np.asarray(theta, float).copy()
 
     def step(self, dg, dd, free):
         K, d = (None, None) if self.K is None else (self.K.copy(), self.d.copy())
         from calibkit.handeye.refinement import _INTRINSIC_SLOTS
 
-        for name, v in zip(free, dg[12:]):
+        nf = len(free)
+        for name, v in zip(free, dg[12:12 + nf]):
             r, c = _INTRINSIC_SLOTS[name]
             if r is None:
                 d[c] += v
             else:
                 K[r, c] += v
         return BundleState(self.X @ _exp(dg[:6]), self.Y @ _exp(dg[6:12]), K, d,
-                           self.delta + dd)
+                           self.delta + dd, self.theta + dg[12 + nf:])
 
 
 class BundleProblem:
@@ -167,15 +170,23 @@ class BundleProblem:
     loss : {"linear", "huber", "soft_l1"}
     f_scale : float
         Residual (in σ) where the robust loss starts to down-weight.
+    kin_jacobian : (N, 6, P) array, optional
+        How the kinematic parameters move each flange pose, in δ's coordinates (rotation
+        vector, translation, flange frame): the robot pose errors are then
+        ``δ_i = J_i θ + ε_i`` with θ a global unknown of prior σ ``sig["kin"]`` (the robot's
+        error is mostly systematic: its kinematic error) and ε_i the white rest.
     """
 
     def __init__(self, setup, F, kind, views=None, C=None, point=None, free=(),
-                 loss="huber", f_scale=3.0):
+                 loss="huber", f_scale=3.0, kin_jacobian=None):
         self.setup, self.kind = setup, kind
         self.F = np.asarray(F, float)
         self.N = len(self.F)
         self.free = list(free) if kind == "reprojection" else []
-        self.ng = 12 + len(self.free)
+        self.Jk = (np.zeros((self.N, 6, 0)) if kin_jacobian is None
+                   else np.asarray(kin_jacobian, float))
+        self.nk = self.Jk.shape[2]
+        self.ng = 12 + len(self.free) + self.nk
         self.loss, self.f_scale = loss, float(f_scale)
         self.point = np.zeros(3) if point is None else np.asarray(point, float)
         if kind == "reprojection":
@@ -189,7 +200,8 @@ class BundleProblem:
             data_view = np.repeat(np.arange(self.N), 6)
             self.data_group = np.tile(np.arange(6), self.N)  # one σ per camera axis
         self.n_data = len(data_view)
-        self.row_view = np.concatenate([data_view, np.repeat(np.arange(self.N), 6)])
+        self.row_view = np.concatenate([data_view, np.repeat(np.arange(self.N), 6),
+                                        np.zeros(self.nk, int)])
         R = len(self.row_view)
         self.agg = sparse.csr_matrix((np.ones(R), (self.row_view, np.arange(R))),
                                      shape=(self.N, R))
@@ -239,7 +251,7 @@ class BundleProblem:
             if jac:
                 p, JX, JY, JD = self._point_jac(s, G, A, T, RX, self.obj, self.vid)
                 uv, dp, dk = project_with_jacobian(p, s.K, s.d, self.free)
-                Jg = np.concatenate([dp @ JX, dp @ JY, dk], -1).reshape(-1, self.ng)
+                Jg = np.concatenate([dp @ JX, dp @ JY, dk], -1).reshape(-1, self.ng - self.nk)
                 Jd = (dp @ JD).reshape(-1, 6)
             else:
                 Av = A[self.vid]
@@ -269,14 +281,22 @@ class BundleProblem:
                                      np.concatenate([Jl @ phiY, JY], 1)], -1).reshape(-1, 12)
                 Jd = np.concatenate([Jl @ phiD, JD], 1).reshape(-1, 6)
         r = r / sd
-        prior = (s.delta / sig["robot"]).ravel()
+        rob = np.asarray(sig["robot"], float)
+        prior = ((s.delta - self.Jk @ s.theta) / rob).ravel()
+        kin = s.theta / sig["kin"] if self.nk else np.zeros(0)
         if not jac:
-            return np.concatenate([r, prior])
-        Jg = Jg / sd[:, None]
+            return np.concatenate([r, prior, kin])
+        Jg = np.hstack([Jg / sd[:, None], np.zeros((len(r), self.nk))])
         Jd = Jd / sd[:, None]
-        Pd = np.tile(np.diag(1.0 / np.asarray(sig["robot"], float)), (self.N, 1))
-        return (np.concatenate([r, prior]),
-                np.vstack([Jg, np.zeros((6 * self.N, self.ng))]), np.vstack([Jd, Pd]))
+        Pd = np.tile(np.diag(1.0 / rob), (self.N, 1))
+        Pg = np.zeros((6 * self.N, self.ng))
+        if self.nk:
+            Pg[:, self.ng - self.nk:] = -(self.Jk / rob[None, :, None]).reshape(-1, self.nk)
+        Kg = np.zeros((self.nk, self.ng))
+        Kg[:, self.ng - self.nk:] = np.diag(1.0 / np.asarray(sig.get("kin", 1.0)) *
+                                            np.ones(self.nk))
+        return (np.concatenate([r, prior, kin]), np.vstack([Jg, Pg, Kg]),
+                np.vstack([Jd, Pd, np.zeros((self.nk, 6))]))
 
     # ------------------------------------------------------------------- robust weights
     def weights(self, r):
@@ -421,7 +441,7 @@ def _redundancy(prob, r, Jg, Jd, w):
 def bundle_refine(flange2base, X0, Y0, setup="eye_in_hand", views=None, intrinsics=None,
                   target2cam=None, robot_sigma=(1e-4, np.radians(0.01)), sigma_px=None,
                   sigma_cam=None, point=None, free=(), loss="huber", f_scale=3.0,
-                  estimate_robot_sigma=True, rounds=10):
+                  estimate_robot_sigma=True, rounds=10, kin_jacobian=None, kin_sigma=None):
     """Hand-eye bundle adjustment from a closed-form start (the engine of
     :func:`calibkit.handeye.refinement.refine`; see there for the parameters).
 
@@ -429,6 +449,9 @@ def bundle_refine(flange2base, X0, Y0, setup="eye_in_hand", views=None, intrinsi
     (translation, rotation) when ``estimate_robot_sigma`` and the views make them redundant
     enough (a reprojection model: the images fix each camera pose, so the loop residual is
     the robot's error). ``loss`` / ``f_scale`` (in σ): the robust loss of the data rows.
+    ``kin_jacobian`` (N, 6, P) and ``kin_sigma`` (P,): the robot's systematic error as
+    kinematic parameter errors θ (see :class:`BundleProblem`), their prior scaled by a
+    variance component of its own; θ is in ``RefineResult.kinematic_theta``.
 
     Returns
     -------
@@ -442,22 +465,26 @@ def bundle_refine(flange2base, X0, Y0, setup="eye_in_hand", views=None, intrinsi
     F = np.asarray(flange2base, float)
     kind = "reprojection" if views is not None else "pose"
     N = len(F)
-    prob = BundleProblem(setup, F, kind, views, target2cam, point, free, loss, f_scale)
+    prob = BundleProblem(setup, F, kind, views, target2cam, point, free, loss, f_scale,
+                         kin_jacobian)
+    nk = prob.nk
+    kin0 = np.ones(nk) if kin_sigma is None else np.asarray(kin_sigma, float)
+    kscale = 1.0
     st, sr = (float(v) for v in robot_sigma)
     rob = np.array([sr] * 3 + [st] * 3)
     if kind == "reprojection":
         data = np.array([0.2 if sigma_px is None else float(sigma_px)])
         state = BundleState(X0, Y0, intrinsics.camera_matrix, intrinsics.dist_coeffs,
-                            np.zeros((N, 6)))
+                            np.zeros((N, 6)), np.zeros(nk))
     else:
         data = (np.array([np.radians(0.05)] * 3 + [0.5e-3, 0.5e-3, 2e-3])
                 if sigma_cam is None else np.asarray(sigma_cam, float).copy())
-        state = BundleState(X0, Y0, None, None, np.zeros((N, 6)))
+        state = BundleState(X0, Y0, None, None, np.zeros((N, 6)), np.zeros(nk))
     fix_data = kind == "reprojection" and sigma_px is not None
     est_rob = estimate_robot_sigma and kind == "reprojection"
     nit = 0
     for _ in range(max(1, rounds)):
-        sig = {"data": data, "robot": rob}
+        sig = {"data": data, "robot": rob, "kin": kscale * kin0}
         state, it, (r, Jg, Jd, w, _) = levenberg_marquardt(prob, state, sig,
                                                             lam=1e-3 if nit == 0 else 1e-7)
         nit += it
@@ -472,18 +499,24 @@ def bundle_refine(flange2base, X0, Y0, setup="eye_in_hand", views=None, intrinsi
                     new_data[g] = data[g] * np.sqrt(wr2[:nd][m].sum() / rk)
             floor = 1e-4 if kind == "reprojection" else 1e-7
             new_data = np.maximum(new_data, floor)
+        new_k = kscale
+        if nk:
+            rk = red[nd + 6 * N:].sum()
+            if rk > 1:
+                new_k = float(np.clip(kscale * np.sqrt(wr2[nd + 6 * N:].sum() / rk), 0.02, 50))
         if est_rob:
-            rr, wp = red[nd:].reshape(N, 6), wr2[nd:].reshape(N, 6)
+            rr, wp = red[nd:nd + 6 * N].reshape(N, 6), wr2[nd:nd + 6 * N].reshape(N, 6)
             for sl in (slice(0, 3), slice(3, 6)):
                 rk = rr[:, sl].sum()
                 if rk > 0.25 * 3 * N and rk > 3:  # the data say enough about the robot
                     new_rob[sl] = rob[sl] * np.sqrt(wp[:, sl].sum() / rk)
             new_rob = np.maximum(new_rob, 1e-8)
-        change = max(np.max(np.abs(new_data / data - 1)), np.max(np.abs(new_rob / rob - 1)))
-        data, rob = new_data, new_rob
+        change = max(np.max(np.abs(new_data / data - 1)), np.max(np.abs(new_rob / rob - 1)),
+                     abs(new_k / kscale - 1))
+        data, rob, kscale = new_data, new_rob, new_k
         if change < 0.02:
             break
-    sig = {"data": data, "robot": rob}
+    sig = {"data": data, "robot": rob, "kin": kscale * kin0}
     r, Jg, Jd = prob.linearize(state, sig)
     w, _ = prob.weights(r)
     wr2, red, (U, V, W), Q = _redundancy(prob, r, Jg, Jd, w)
@@ -511,10 +544,21 @@ def bundle_refine(flange2base, X0, Y0, setup="eye_in_hand", views=None, intrinsi
     # recommend_views and the report use
     compat = _Problem(setup, F, state.X, state.Y, rs, kind, views, new_intr or intrinsics,
                       target2cam, s_px, s_cam, point, prob.free)
-    x = np.concatenate([np.zeros(prob.ng), state.delta.ravel()])
+    info = prob.information(U, V, W)
+    ga = prob.ng - nk
+    x = np.concatenate([np.zeros(ga), state.delta.ravel()])
+    if nk:  # the kinematic errors marginalised out: the information of [globals, δ]
+        keep = np.r_[np.arange(ga), np.arange(prob.ng, prob.ng + 6 * N)]
+        kk = np.arange(ga, prob.ng)
+        info = info[np.ix_(keep, keep)] - info[np.ix_(keep, kk)] @ np.linalg.solve(
+            info[np.ix_(kk, kk)], info[np.ix_(kk, keep)])
     res = RefineResult(state.X, state.Y, _std6(cov[:6, :6]), _std6(cov[6:, 6:]), cov, rms,
                        s_px, s_cam, state.delta.copy(), kind, per, new_intr, nit,
-                       time.perf_counter() - t0, compat, prob.information(U, V, W), x, rs)
+                       time.perf_counter() - t0, compat, info, x, rs)
     res.weights = w[:nd]
-    res.redundancy = {"data": float(red[:nd].sum()), "robot": float(red[nd:].sum())}
+    res.redundancy = {"data": float(red[:nd].sum()),
+                      "robot": float(red[nd:nd + 6 * N].sum()),
+                      "kinematic": float(red[nd + 6 * N:].sum())}
+    res.kinematic_theta = state.theta.copy()
+    res.kinematic_scale = kscale
     return res

@@ -28,7 +28,8 @@ def figaroh_ur10_handeye(folder, model=None, robot_sigma=(1e-3, np.radians(0.05)
     flange) of the URDF shipped beside the data (identical to calibkit's built-in ``ur10e``);
     :func:`check_conventions` finds the direction (the data are camera-in-board, i.e.
     cam2target), the inputs are inverted accordingly (recorded in ``warnings``), and every
-    method is run with the board-pose refinement (no images: pose model).
+    method is run with the board-pose refinement (no images: pose model), which also
+    estimates the UR10e's kinematic errors from the joint readings (an uncalibrated arm).
 
     Parameters
     ----------
@@ -67,7 +68,7 @@ def figaroh_ur10_handeye(folder, model=None, robot_sigma=(1e-3, np.radians(0.05)
     C[:, :3, :3] = ms.rotations
     C[:, :3, 3] = ms.points[:, 0]
     return calibrate_handeye(F, C, "eye_in_hand", methods=methods, robot_sigma=robot_sigma,
-                             on_inconsistent="fix", model_used=used)
+                             on_inconsistent="fix", model_used=used, joints=ms.q, model=model)
 
 
 def ipa_handeye(path, robot_sigma=(1e-3, np.radians(0.05)),

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibkit.errors import CalibkitError
-from calibkit.handeye.data import transform_error
+from calibkit.handeye.data import _exp, transform_error
 from calibkit.handeye.solvers import ALL_METHODS, _best_closed_form, _predict_target2cam, closed_form
 
 CALIBKIT = "calibkit refined"
@@ -115,7 +115,8 @@ def _pnp(views, intrinsics, start):
 
 def kfold_loop_error(flange2base, target2cam, setup: str = "eye_in_hand", k: int = 4,
                      point=None, views=None, intrinsics=None, methods=ALL_METHODS,
-                     refine_kwargs: dict | None = None) -> HoldoutResult:
+                     refine_kwargs: dict | None = None, kin_jacobian=None,
+                     kin_sigma=None) -> HoldoutResult:
     """k-fold hold-out loop error of calibkit's refinement and of every closed form.
 
     Parameters
@@ -135,6 +136,10 @@ def kfold_loop_error(flange2base, target2cam, setup: str = "eye_in_hand", k: int
         Closed forms to compare.
     refine_kwargs : dict, optional
         Passed to :func:`calibkit.handeye.refinement.refine` (robot_sigma, refine_intrinsics …).
+    kin_jacobian : (N, 6, P) array, optional
+        With ``kin_sigma``: the refinement also estimates the robot's kinematic errors
+        (:func:`calibkit.handeye.robot_errors.kinematic_prior`) on the training views and
+        predicts the held-out views through the corrected robot poses.
 
     Returns
     -------
@@ -157,13 +162,18 @@ def kfold_loop_error(flange2base, target2cam, setup: str = "eye_in_hand", k: int
         ref = None
         try:
             best = _best_closed_form(results)
+            kin = {} if kin_jacobian is None else {"kin_jacobian": kin_jacobian[train],
+                                                    "kin_sigma": kin_sigma}
             ref = refine(F[train], best.X, best.Y, setup, views=vt, intrinsics=intrinsics,
-                         target2cam=C[train], point=point, **(refine_kwargs or {}))
+                         target2cam=C[train], point=point, **(refine_kwargs or {}), **kin)
             sols.append((CALIBKIT, ref.X, ref.Y))
         except (CalibkitError, np.linalg.LinAlgError):  # a fold that cannot be solved: NaN
             sols.append((CALIBKIT, np.full((4, 4), np.nan), np.full((4, 4), np.nan)))
         for name, X, Y in sols:
-            pred = _predict_target2cam(F[test], X, Y, setup)
+            Ft = F[test]
+            if name == CALIBKIT and kin_jacobian is not None and ref is not None:
+                Ft = Ft @ _exp(kin_jacobian[test] @ ref.kinematic_theta)  # corrected robot
+            pred = _predict_target2cam(Ft, X, Y, setup)
             Cm = C[test]
             if name == CALIBKIT and views is not None and ref is not None and ref.intrinsics:
                 # measured with the camera model this method uses (the refined intrinsics)

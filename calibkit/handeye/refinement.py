@@ -183,7 +183,18 @@ class RefineResult:
     intrinsics : CameraIntrinsics or None
         Refined intrinsics (``refine_intrinsics=True``).
     robot_sigma : (float, float)
-        Robot pose σ per axis used in the end (m, rad): the one given, or widened.
+        Robot pose σ per axis used in the end (m, rad): the one given, or widened (the
+        finite-difference solver), or estimated from the data (bundle).
+    weights : (M,) array or None
+        Robust-loss weights of the data rows (bundle; 1 for inliers).
+    redundancy : dict or None
+        Redundancy of each variance-component group (``data``, ``robot``, ``kinematic``).
+    solver : str
+        ``"bundle"`` or ``"finite-difference"``.
+    kinematic_theta : (P,) array or None
+        The robot's kinematic parameter errors estimated with X and Y (``kin_jacobian``),
+        named by ``kinematic_names``; ``kinematic_scale`` is the variance component of their
+        prior (1: the prior σ fits the data).
     """
 
     X: np.ndarray
@@ -207,6 +218,9 @@ class RefineResult:
     weights: np.ndarray | None = field(default=None, repr=False)
     redundancy: dict | None = None
     solver: str = "bundle"
+    kinematic_theta: np.ndarray | None = None
+    kinematic_scale: float = np.nan
+    kinematic_names: list | None = None
 
 
 def _std6(cov6: np.ndarray) -> np.ndarray:
@@ -218,7 +232,8 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
            target2cam=None, robot_sigma=(1e-4, np.radians(0.01)), sigma_px=None,
            sigma_cam=None, point=None, refine_intrinsics=False,
            adapt_robot_sigma: bool = True, iterations: int = 6, solver: str = "bundle",
-           loss: str = "huber", f_scale: float = 3.0) -> RefineResult:
+           loss: str = "huber", f_scale: float = 3.0, kin_jacobian=None, kin_sigma=None
+           ) -> RefineResult:
     """Nonlinear least-squares hand-eye refinement from a closed-form start.
 
     Unknowns: X, Y, and an error δ_i of every robot pose (6 per view, prior σ =
@@ -275,6 +290,11 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
         Robust loss of the corner (or board pose) residuals (bundle solver).
     f_scale : float
         Residual, in σ, beyond which the robust loss down-weights (bundle solver).
+    kin_jacobian : (N, 6, P) array, optional
+        The robot's systematic error as kinematic parameter errors (bundle solver; see
+        :func:`calibkit.handeye.robot_errors.kinematic_prior`): δ_i = J_i θ + white.
+    kin_sigma : (P,) array, optional
+        Prior σ of θ (scaled by a variance component estimated from the data).
 
     Returns
     -------
@@ -307,7 +327,8 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
         return bundle_refine(F, X0, Y0, setup, views, intrinsics, target2cam, robot_sigma,
                              sigma_px, sigma_cam, point, free, loss, f_scale,
                              estimate_robot_sigma=adapt_robot_sigma,
-                             rounds=max(iterations, 10))
+                             rounds=max(iterations, 10), kin_jacobian=kin_jacobian,
+                             kin_sigma=kin_sigma)
     if solver != "finite-difference":
         raise DataError(f"Unknown refinement solver {solver!r}.", where="refine",
                         fix="use 'bundle' or 'finite-difference'.")

@@ -29,6 +29,7 @@ from calibkit.handeye.diagnostics import MotionDiagnostics, diagnose_motions, re
 from calibkit.handeye.holdout import kfold_loop_error
 from calibkit.handeye.outliers import OutlierReport, reject_outliers, screw_congruence
 from calibkit.handeye.refinement import INTRINSIC_NAMES, RefineResult, refine
+from calibkit.handeye.robot_errors import kinematic_prior
 from calibkit.handeye.solvers import (ALL_METHODS, MethodResult, _best_closed_form,
                                       _reprojection_rms, closed_form, loop_residuals)
 
@@ -232,6 +233,12 @@ class HandEyeResult:
                                      [float(v) for v in self.refined.sigma_cam]),
                        "solver": self.refined.solver, "seconds": self.refined.seconds,
                        "rms": self.refined.rms, "nfev": self.refined.nfev,
+                       "robot_errors": ("kinematic parameters + white rest"
+                                        if getattr(self.refined, "kinematic_names", None)
+                                        else "white per view"),
+                       "kinematic_errors": ({n: float(v) for n, v in zip(
+                           self.refined.kinematic_names, self.refined.kinematic_theta)}
+                           if getattr(self.refined, "kinematic_names", None) else None),
                        "robot_sigma_mm": self.refined.robot_sigma[0] * 1e3,
                        "robot_sigma_deg": float(np.degrees(self.refined.robot_sigma[1]))},
             "warnings": list(self.warnings), "model": self.model_used,
@@ -291,7 +298,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
                       robot_sigma=(1e-4, np.radians(0.01)), reject: bool = True,
                       on_inconsistent: str = "raise", refine_intrinsics=True,
                       intrinsics_result=None, model_used: str = "",
-                      holdout_folds: int = 4) -> HandEyeResult:
+                      holdout_folds: int = 4, joints=None, model=None,
+                      model_calibrated: bool = False, model_accuracy_mm=None) -> HandEyeResult:
     """The hand-eye step from robot poses and board poses (and, better, the detections).
 
     Parameters
@@ -325,6 +333,16 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     holdout_folds : int
         k of the k-fold hold-out loop error of the refinement and of every closed form on
         the same folds (:func:`calibkit.handeye.holdout.kfold_loop_error`); 0: skip it.
+    joints : (N, n) array, optional
+        The joint readings that gave ``flange2base = model.fk(joints)``; with ``model`` the
+        refinement also estimates the robot's kinematic errors (its systematic pose error,
+        :func:`calibkit.handeye.robot_errors.kinematic_prior`) and the hold-out predicts
+        through the corrected robot poses.
+    model : KinematicModel, optional
+    model_calibrated : bool
+        The model is 04_identify's (a tighter prior on its kinematic errors).
+    model_accuracy_mm : float, optional
+        Its validation RMS, mm (scales that prior).
 
     Returns
     -------
@@ -403,9 +421,16 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     if refine_intrinsics is True:
         free = [n for n in INTRINSIC_NAMES if n != "k3" or (
             intrinsics_result is not None and not intrinsics_result.flags & cv2.CALIB_FIX_K3)]
+    kin = {}
+    if joints is not None and model is not None:
+        Jk, sk, kin_names = kinematic_prior(model, np.asarray(joints, float)[idx],
+                                            model_calibrated, model_accuracy_mm)
+        kin = {"kin_jacobian": Jk, "kin_sigma": sk}
     ref = refine(Fu, best.X, best.Y, setup, views=views, intrinsics=intrinsics,
                  target2cam=Cu, robot_sigma=robot_sigma, point=point,
-                 refine_intrinsics=free if views is not None else False)
+                 refine_intrinsics=free if views is not None else False, **kin)
+    if kin:
+        ref.kinematic_names = kin_names
     lr = loop_residuals(Fu, Cu, ref.X, None, setup, point)
     rp = (_reprojection_rms(Fu, ref.X, ref.Y, setup, views, ref.intrinsics or intrinsics)
           if views is not None else np.nan)
@@ -415,7 +440,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     if holdout_folds and len(idx) >= 8:
         hold = kfold_loop_error(Fu, Cu, setup, holdout_folds, point, views, intrinsics, methods,
                                 {"robot_sigma": robot_sigma,
-                                 "refine_intrinsics": free if views is not None else False})
+                                 "refine_intrinsics": free if views is not None else False},
+                                kin.get("kin_jacobian"), kin.get("kin_sigma"))
     return HandEyeResult(setup, _NAMES[setup][0], _NAMES[setup][1], ref.X, ref.Y, ref.X_std,
                          results, best.name, ref, diag, conv, outl, status, used, lr,
                          intrinsics_result, detections, bp, warns + notes, model_used, hold)

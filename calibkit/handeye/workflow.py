@@ -249,15 +249,22 @@ def run_step(cell, files, setup: str | None = None, robot_sigma=None,
         views.flange2base = F
     if inv_c:
         C = np.where(np.isfinite(C), se3.inverse(np.nan_to_num(C)), np.nan)
+    kin = {}
+    if views.q is not None and not inv_f:
+        kin = {"joints": views.q, "model": cm.model, "model_calibrated": cm.calibrated,
+               "model_accuracy_mm": cm.accuracy_mm}
+        said.append("robot pose errors: the model's kinematic errors (estimated with X and Y, "
+                    f"prior of {'a calibrated' if cm.calibrated else 'an uncalibrated'} arm) "
+                    "plus a white rest per view")
     if views.images is not None and not inv_c:
         res = calibrate_handeye(F, setup=setup, detections=dets, intrinsics=intrinsics,
                                 board=board, intrinsics_result=intr, robot_sigma=robot_sigma,
                                 model_used=cm.source if views.q is not None else
-                                "robot controller poses", on_inconsistent="warn")
+                                "robot controller poses", on_inconsistent="warn", **kin)
     else:
         res = calibrate_handeye(F, C, setup, board=board, robot_sigma=robot_sigma,
                                 model_used=cm.source if views.q is not None else
-                                "robot controller poses", on_inconsistent="warn")
+                                "robot controller poses", on_inconsistent="warn", **kin)
     if views.poses.X_name:
         res.X_name, res.Y_name = views.poses.X_name, views.poses.Y_name
     conv_after = res.conventions

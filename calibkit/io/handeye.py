@@ -16,9 +16,11 @@
               is stated in ``notes``). Joint readings (``q1 …``, ``j1 …``, ``joint_1 …`` or
               ``…_joint``, rad; ``_deg`` suffix for degrees) may replace the robot pose: the
               step turns them into flange poses with the cell's model.
-``matrices``  plain text, 8 lines of 4 numbers per view: the robot pose 4×4, then the board
-              pose 4×4 (``#`` comments; a comment naming ``flange2base`` / ``base2flange`` /
-              ``target2cam`` / ``cam2target`` states the directions).
+``matrices``  plain text, per view the robot pose 4×4 then the board pose 4×4: 8 lines of 4
+              numbers, or 2 lines of 16 (each matrix row-major on one line), or 1 line of 32
+              (``#`` comments; a comment naming ``flange2base`` / ``base2flange`` /
+              ``target2cam`` / ``cam2target`` states the directions; a line of 12 numbers is a
+              4×4 without its ``0 0 0 1`` row). Units (mm or m) are detected and stated.
 ``ipa``       Fraunhofer IPA ``calibration_handeye_*.csv`` (:func:`calibkit.io.read_ipa_handeye`:
               flange pose + T-Mac pose in the laser tracker: the tracker is the fixed "camera").
 ``figaroh``   FIGAROH ``x1, y1, z1, phix1, phiy1, phiz1`` + joint columns (board pose of a
@@ -300,7 +302,7 @@ def _read_calibkit(path: Path) -> HandEyePoses:
 
 def _read_matrices(path: Path) -> HandEyePoses:
     text = Path(path).read_text(encoding="utf-8-sig", errors="replace")
-    rows, notes, comments = [], [], []
+    rows, notes, comments, widths = [], [], [], set()
     for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
         if not s:
@@ -315,16 +317,28 @@ def _read_matrices(path: Path) -> HandEyePoses:
             raise DataError(f"Line {lineno} is not 4 numbers: {s[:60]!r}.",
                             where=f"{path}, line {lineno}",
                             fix="8 lines of 4 numbers per view (robot 4×4, then board 4×4).") from None
-        if len(vals) != 4:
-            raise DataError(f"Line {lineno} has {len(vals)} numbers, not 4.",
+        if len(vals) not in (4, 12, 16, 24, 32):
+            raise DataError(f"Line {lineno} has {len(vals)} numbers, not 4 (a matrix row), 16 "
+                            "(a matrix) or 32 (both matrices of a view).",
                             where=f"{path}, line {lineno}",
-                            fix="one matrix row per line, 4 numbers.")
-        rows.append(vals)
+                            fix="one matrix row per line (4 numbers), one 4×4 per line (16, "
+                                "row-major) or both 4×4 of a view per line (32).")
+        if len(vals) in (12, 24):  # 3×4 matrices: add the 0 0 0 1 row
+            vals = sum([vals[k:k + 12] + [0.0, 0.0, 0.0, 1.0]
+                        for k in range(0, len(vals), 12)], [])
+        widths.add(len(vals))
+        rows.extend(vals[k:k + 4] for k in range(0, len(vals), 4))
+    if len(widths) > 1:
+        raise DataError("The file mixes lines of different lengths (matrix rows, whole "
+                        "matrices and whole views).", where=str(path),
+                        fix="use one layout for the whole file.")
     if len(rows) % 8 or not rows:
         raise DataError(f"{len(rows)} matrix rows: not a whole number of views (8 rows each: "
                         "the robot pose 4×4, then the board pose 4×4).", where=str(path),
                         fix="give both 4×4 matrices of every view.")
     M = np.array(rows).reshape(-1, 2, 4, 4)
+    notes.append({4: "one matrix row per line", 16: "one 4×4 (row-major) per line",
+                  32: "both 4×4 of a view on one line"}[widths.pop()])
     com = " ".join(comments)
     rdir = next((d for d in ("base2flange", "flange2base") if d in com), None)
     bdir = next((d for d in ("cam2target", "target2cam") if d in com), None)
@@ -389,8 +403,8 @@ def _sniff_kind(path: Path) -> str | None:
         return "ipa"
     if h.replace(" ", "").startswith("x1,y1,z1,phix1"):
         return "figaroh"
-    nums = re.split(r"[,;\s]+", h)
-    if len(nums) == 4 and all(re.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", x)
+    nums = [x for x in re.split(r"[,;\s]+", h) if x]
+    if len(nums) in (4, 12, 16, 24, 32) and all(re.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", x)
                               for x in nums):
         return "matrices"
     cols = [c.strip().strip('"') for c in re.split(r"[,;\t]", head.header)]
