@@ -174,6 +174,81 @@ def timing(setup: str = "eye_in_hand", sizes=(25, 100), seed: int = 0) -> pd.Dat
     return pd.DataFrame(rows).set_index(["views", "solver"])
 
 
+def systematic(seeds: int, n_views: int = 15, setup: str = "eye_in_hand") -> pd.DataFrame:
+    """The robot's error as on a real cell: a virtual UR10e with kinematic errors (the default
+    virtual cell), its joint readings turned into flange poses with the *nominal* model. The
+    corners are projected from the true board poses (true intrinsics, 0.05 px noise), so the
+    robot's error is the only one. Per seed: X against the truth and the 4-fold hold-out loop
+    error, for the best closed form, the refinement with white robot errors and the refinement
+    that estimates the kinematic errors with X and Y (:mod:`calibkit.handeye.robot_errors`)."""
+    from calibkit.handeye.holdout import CALIBKIT, kfold_loop_error
+    from calibkit.handeye.robot_errors import kinematic_prior
+    from calibkit.handeye.solvers import _best_closed_form
+
+    model = calibkit.load_model("ur10e")
+    rows = []
+    for seed in range(seeds):
+        cell = VirtualCell(model, seed=100 + seed)
+        rig = make_rig(cell, setup, intrinsics=default_intrinsics(1280, 960), seed=seed)
+        rng = np.random.default_rng(seed)
+        plan = he.plan_views(model, n_views, rig.X_nominal, rig.target_nominal, rig.board,
+                             rig.intrinsics_nominal, setup, rng=rng)
+        q, Ft = [], []
+        for qc in plan["q"]:
+            df = cell.measure_poses(qc[None])
+            q.append(df[cell.joint_names].to_numpy(float)[0])
+            Ft.append(cell.robot.true_tool2base(cell.robot.actual()))
+        q, Ft = np.array(q), np.array(Ft).reshape(-1, 4, 4)
+        C = _predict(Ft, rig.X_true, rig.target_true, setup)
+        K = rig.camera.intrinsics
+        views = []
+        for c in C:
+            p = rig.board.corners @ c[:3, :3].T + c[:3, 3]
+            uv = vi.project_points(p, K.camera_matrix, K.dist_coeffs) + rng.normal(
+                0, 0.05, (len(p), 2))
+            views.append((rig.board.corners, uv))
+        F = model.fk(q)
+        Jk, sk, _ = kinematic_prior(model, q)
+        cf = he.closed_form(F, C, setup, point=rig.board.center, views=views, intrinsics=K)
+        best = _best_closed_form(cf)
+        rs = he.robot_sigma_from_accuracy(None)
+        kw = dict(views=views, intrinsics=K, target2cam=C, point=rig.board.center,
+                  robot_sigma=rs, refine_intrinsics=False)
+        white = he.refine(F, best.X, best.Y, setup, **kw)
+        kin = he.refine(F, best.X, best.Y, setup, kin_jacobian=Jk, kin_sigma=sk, **kw)
+        hw = kfold_loop_error(F, C, setup, 4, rig.board.center, views, K,
+                              refine_kwargs={"robot_sigma": rs, "refine_intrinsics": False})
+        hk = kfold_loop_error(F, C, setup, 4, rig.board.center, views, K,
+                              refine_kwargs={"robot_sigma": rs, "refine_intrinsics": False},
+                              kin_jacobian=Jk, kin_sigma=sk)
+        ocv = [m for m in cf if m.ok]
+        e_cf = np.array([he.transform_error(m.X, rig.X_true) for m in ocv])
+        for name, r, h in (("best closed form (per metric)", None, hw),
+                           ("calibkit, white robot errors", white, hw),
+                           ("calibkit, kinematic errors", kin, hk)):
+            if r is None:
+                rot, tr = e_cf[:, 0].min(), e_cf[:, 1].min()
+                hp = h.table.loc[h.best_position, "position_median_mm"]
+                hr = h.table.loc[h.best_rotation, "rotation_median_deg"]
+                sec = np.nan
+            else:
+                rot, tr = he.transform_error(r.X, rig.X_true)
+                hp = h.table.loc[CALIBKIT, "position_median_mm"]
+                hr = h.table.loc[CALIBKIT, "rotation_median_deg"]
+                sec = r.seconds
+            rows.append({"seed": seed, "method": name, "rot_deg": float(rot),
+                         "trans_mm": float(tr), "holdout_mm": float(hp),
+                         "holdout_deg": float(hr), "seconds": sec})
+    df = pd.DataFrame(rows)
+    med = df.groupby("method", sort=False)[["rot_deg", "trans_mm", "holdout_mm", "holdout_deg",
+                                            "seconds"]].median()
+    ref = med.loc["best closed form (per metric)"]
+    for c, name in (("rot_deg", "rot_ratio"), ("trans_mm", "trans_ratio"),
+                    ("holdout_mm", "holdout_trans_ratio"), ("holdout_deg", "holdout_rot_ratio")):
+        med[name] = med[c] / ref[c]
+    return med
+
+
 def _predict(F, X, Y, setup):
     from calibkit import se3
 
@@ -268,9 +343,13 @@ def main(argv=None) -> int:
     ap.add_argument("--size", default="1280x960")
     ap.add_argument("--setup", default="eye_in_hand", choices=he.SETUPS)
     ap.add_argument("--no-real", action="store_true")
+    ap.add_argument("--only", choices=("systematic",), help="run one part only")
     args = ap.parse_args(argv)
     size = tuple(int(v) for v in args.size.lower().split("x"))
     pd.set_option("display.width", 160)
+    if args.only == "systematic":
+        print(systematic(min(args.seeds, 10)).round(4).to_string())
+        return 0
     levels = [("spec: robot 0.1 mm / 0.01°", (1e-4, np.radians(0.01))),
               ("accurate robot 0.01 mm / 0.001°", (1e-5, np.radians(0.001)))]
     print(f"Rendered virtual cell: {args.setup}, {args.views} views, {size[0]}x{size[1]} px, "
@@ -336,6 +415,11 @@ def main(argv=None) -> int:
     print("\nSeconds per refinement, 8 intrinsics free (projected corners, best of 3; "
           "before: one run):")
     print(timing(args.setup).round(4).to_string())
+    print(f"\nSystematic robot error (virtual UR10e with kinematic errors, nominal model, "
+          f"{min(args.seeds, 10)} seeds, 15 views, true intrinsics): X against the truth and the "
+          "4-fold hold-out loop error (median over seeds; ratios to the best closed form, "
+          "chosen per metric against the truth / on the folds)")
+    print(systematic(min(args.seeds, 10)).round(4).to_string())
     deg = degenerate_sets(args.seeds)
     rate = deg.groupby("set")[["detected", "raised"]].mean()
     print("\nDegenerate sets detected (share of seeds):")
