@@ -208,3 +208,49 @@ def test_folds_are_interleaved_and_keep_enough_training_views():
     f = folds(10, 4)
     assert [list(x) for x in f] == [[0, 3, 6, 9], [1, 4, 7], [2, 5, 8]]
     assert len(folds(40, 4)) == 4 and sum(len(x) for x in folds(40, 4)) == 40
+
+
+def test_kinematic_robot_errors_predict_held_out_views():
+    """A virtual UR10e with kinematic errors whose joint readings go through the nominal model
+    (a real, uncalibrated cell): estimating the kinematic errors with X and Y predicts the
+    held-out board poses 3× better than any closed form, and X comes closer to the truth
+    than with white robot errors."""
+    from calibkit.handeye.robot_errors import kinematic_prior
+
+    cell = VirtualCell(MODEL, seed=100)
+    r = make_rig(cell, "eye_in_hand", intrinsics=default_intrinsics(1280, 960), seed=0)
+    plan = he.plan_views(MODEL, 15, r.X_nominal, r.target_nominal, r.board,
+                         r.intrinsics_nominal, rng=np.random.default_rng(0))
+    q, Ft = [], []
+    for qc in plan["q"]:
+        q.append(cell.measure_poses(qc[None])[cell.joint_names].to_numpy(float)[0])
+        Ft.append(cell.robot.true_tool2base(cell.robot.actual()).reshape(4, 4))
+    q = np.array(q)
+    C = se3.inverse(r.X_true) @ se3.inverse(np.array(Ft)) @ r.target_true
+    K = r.camera.intrinsics
+    rng = np.random.default_rng(1)
+    views = [(r.board.corners, vision.project_points(
+        r.board.corners @ c[:3, :3].T + c[:3, 3], K.camera_matrix, K.dist_coeffs)
+        + rng.normal(0, 0.05, (len(r.board.corners), 2))) for c in C]
+    F = MODEL.fk(q)
+    Jk, sk, names = kinematic_prior(MODEL, q)
+    assert Jk.shape == (15, 6, len(names)) and not any(n.startswith(("base.", "tool."))
+                                                      for n in names)
+    kw = dict(refine_kwargs={"robot_sigma": he.robot_sigma_from_accuracy(None),
+                             "refine_intrinsics": False})
+    hw = kfold_loop_error(F, C, "eye_in_hand", 4, r.board.center, views, K, **kw)
+    hk = kfold_loop_error(F, C, "eye_in_hand", 4, r.board.center, views, K, **kw,
+                          kin_jacobian=Jk, kin_sigma=sk)
+    assert hk.ratios()[0] < 0.33 and hk.ratios()[1] < 0.5, hk.ratios()
+    assert hw.ratios()[0] > 0.8  # white robot errors cannot predict a systematic error
+    X0 = r.X_true @ _exp(np.r_[[2e-3] * 3, [2e-3] * 3])
+    res = {}
+    for name, extra in (("white", {}), ("kin", {"kin_jacobian": Jk, "kin_sigma": sk})):
+        res[name] = he.refine(F, X0, r.target_true, "eye_in_hand", views=views, intrinsics=K,
+                              target2cam=C, point=r.board.center, refine_intrinsics=False,
+                              robot_sigma=he.robot_sigma_from_accuracy(None), **extra)
+    e_w = he.transform_error(res["white"].X, r.X_true)
+    e_k = he.transform_error(res["kin"].X, r.X_true)
+    assert e_k[1] < 0.9 * e_w[1] and e_k[1] < 0.2, (e_k, e_w)
+    assert res["kin"].robot_sigma[0] < 0.5 * res["white"].robot_sigma[0]  # the white rest
+    assert res["kin"].kinematic_theta.shape == (len(names),)

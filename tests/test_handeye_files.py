@@ -258,11 +258,14 @@ def test_real_cell_runs_notebook_on_the_sample_session(tmp_path):
     assert rot < 0.1 and tr < 1.0, (rot, tr)
     assert res.summary["n_poses"] == 12 and res.summary["n_used"] >= 11
     # honest validation: the 4-fold hold-out loop error, calibkit and the best closed form on
-    # the same folds (robot noise of the virtual UR10e: a few tenths of a mm at the board)
+    # the same folds. The virtual UR10e has kinematic errors (~0.5 mm at the board through the
+    # nominal model): the refinement estimates them from the joint readings with X and Y and
+    # predicts the held-out views several times better than any closed form.
     s = res.summary
-    assert s["holdout_folds"] == 4 and 0 < s["holdout_position_mm"] < 1.5
-    assert 0 < s["holdout_rotation_deg"] < 0.1
-    assert s["holdout_ratio_position"] < 1.3 and s["holdout_ratio_rotation"] < 1.3
+    assert s["holdout_folds"] == 4 and 0 < s["holdout_position_mm"] < 0.3
+    assert 0 < s["holdout_rotation_deg"] < 0.05
+    assert s["holdout_ratio_position"] < 0.5 and s["holdout_ratio_rotation"] < 1.0
+    assert res.data["refine"]["robot_errors"].startswith("kinematic")
     assert set(res.data["holdout"]["methods"]) >= {"TSAI", "SHAH", "calibkit refined"}
     assert res.data["input_format"] == "calibkit"
     assert (cell.step_dir(STEP) / "board.pdf").is_file()
