@@ -205,63 +205,75 @@ class BundleProblem:
         R = len(self.row_view)
         self.agg = sparse.csr_matrix((np.ones(R), (self.row_view, np.arange(R))),
                                      shape=(self.N, R))
+        order = np.argsort(self.row_view, kind="stable")
+        bounds = np.searchsorted(self.row_view[order], np.arange(self.N + 1))
+        self.view_rows = [order[bounds[i]:bounds[i + 1]] for i in range(self.N)]
 
     # -------------------------------------------------------------- model and Jacobians
     def _poses(self, s: BundleState):
         G = self.F @ _exp(s.delta)
         Rw = Rotation.from_rotvec(s.delta[:, :3]).as_matrix()
         # d(ε_G)/d(δ): rotation through J_r(ω), translation through R(ω)ᵀ
-        T = np.zeros((self.N, 6, 6))
-        T[:, :3, :3] = _so3_jac(s.delta[:, :3], "right")
-        T[:, 3:, 3:] = np.swapaxes(Rw, 1, 2)
+        T = (_so3_jac(s.delta[:, :3], "right"), np.swapaxes(Rw, 1, 2))
         RX = s.X[:3, :3]
-        XinvT = np.linalg.inv(s.X)
+        Xinv = np.linalg.inv(s.X)
+        Q = None
         if self.setup == "eye_in_hand":
             Q = np.linalg.inv(G) @ s.Y                   # target2flange per view
-            A = XinvT @ Q
+            A = Xinv @ Q
         else:
-            A = XinvT @ G @ s.Y
-        return G, A, T, RX
+            A = Xinv @ G @ s.Y
+        return G, A, T, RX, Q
 
-    def _point_jac(self, s, G, A, T, RX, o, v):
-        """p = A_v o and dp / d[ξ_X, ξ_Y, δ_v]: (M, 3), (M, 3, 6) ×3."""
+    @staticmethod
+    def _points(A, o, v):
         Av = A[v]
-        p = np.einsum("mij,mj->mi", Av[:, :3, :3], o) + Av[:, :3, 3]
-        M = len(o)
-        JX = np.concatenate([_skew(p), np.broadcast_to(-np.eye(3), (M, 3, 3))], -1)
-        JY = np.concatenate([-Av[:, :3, :3] @ _skew(o), Av[:, :3, :3]], -1)
+        return np.einsum("mij,mj->mi", Av[:, :3, :3], o) + Av[:, :3, 3]
+
+    def _point_jac(self, s, G, A, T, RX, Q, o, v, p, dp):
+        """Rows ``dp`` (M, k, 3) of d(p)/d[ξ_X, ξ_Y, δ_v], p = A_v o: three (M, k, 6) arrays.
+
+        With ``[w]×`` the cross-product matrix, ``a·[w]× = a × w`` row by row: the products
+        by the skew matrices are cross products.
+        """
+        JX = np.concatenate([np.cross(dp, p[:, None, :]), -dp], -1)
+        e = dp @ A[v, :3, :3]
+        JY = np.concatenate([-np.cross(e, o[:, None, :]), e], -1)
         if self.setup == "eye_in_hand":
-            Qv = (np.linalg.inv(G) @ s.Y)[v]
-            qo = np.einsum("mij,mj->mi", Qv[:, :3, :3], o) + Qv[:, :3, 3]
-            JG = RX.T @ np.concatenate([_skew(qo), np.broadcast_to(-np.eye(3), (M, 3, 3))], -1)
+            qo = self._points(Q, o, v)
+            f = dp @ RX.T
+            JG = np.concatenate([np.cross(f, qo[:, None, :]), -f], -1)
         else:
             qo = o @ s.Y[:3, :3].T + s.Y[:3, 3]
-            RG = RX.T @ G[v, :3, :3]
-            JG = RG @ np.concatenate([-_skew(qo), np.broadcast_to(np.eye(3), (M, 3, 3))], -1)
-        return p, JX, JY, JG @ T[v]
+            f = dp @ (RX.T @ G[v, :3, :3])
+            JG = np.concatenate([-np.cross(f, qo[:, None, :]), f], -1)
+        Jr, Rt = T
+        JD = np.concatenate([JG[..., :3] @ Jr[v], JG[..., 3:] @ Rt[v]], -1)
+        return JX, JY, JD
 
     def linearize(self, s: BundleState, sig, jac=True):
         """Whitened residuals (R,) and Jacobian blocks (R, ng), (R, 6) (rows: data, then δ).
 
         ``sig``: dict with ``data`` (σ per data group) and ``robot`` (6,) σ of δ.
         """
-        G, A, T, RX = self._poses(s)
+        G, A, T, RX, Q = self._poses(s)
         sd = np.asarray(sig["data"], float)[self.data_group]
         if self.kind == "reprojection":
+            p = self._points(A, self.obj, self.vid)
             if jac:
-                p, JX, JY, JD = self._point_jac(s, G, A, T, RX, self.obj, self.vid)
                 uv, dp, dk = project_with_jacobian(p, s.K, s.d, self.free)
-                Jg = np.concatenate([dp @ JX, dp @ JY, dk], -1).reshape(-1, self.ng - self.nk)
-                Jd = (dp @ JD).reshape(-1, 6)
+                JX, JY, JD = self._point_jac(s, G, A, T, RX, Q, self.obj, self.vid, p, dp)
+                Jg = np.concatenate([JX, JY, dk], -1).reshape(-1, self.ng - self.nk)
+                Jd = JD.reshape(-1, 6)
             else:
-                Av = A[self.vid]
-                p = np.einsum("mij,mj->mi", Av[:, :3, :3], self.obj) + Av[:, :3, 3]
                 uv = project_with_jacobian(p, s.K, s.d)[0]
             r = (uv - self.img).ravel()
         else:
             v = np.arange(self.N)
             o = np.broadcast_to(self.point, (self.N, 3))
-            p, JX, JY, JD = self._point_jac(s, G, A, T, RX, o, v)
+            p = self._points(A, o, v)
+            JX, JY, JD = self._point_jac(s, G, A, T, RX, Q, o, v, p,
+                                         np.broadcast_to(np.eye(3), (self.N, 3, 3)))
             pc = self.C[:, :3, :3] @ self.point + self.C[:, :3, 3]
             e = Rotation.from_matrix(A[:, :3, :3] @ np.swapaxes(self.C[:, :3, :3], 1, 2)
                                      ).as_rotvec()
@@ -276,7 +288,7 @@ class BundleProblem:
                     phiG = np.concatenate([np.broadcast_to(-RX.T, (self.N, 3, 3)), Z], -1)
                 else:
                     phiG = np.concatenate([RX.T @ G[:, :3, :3], Z], -1)
-                phiD = phiG @ T
+                phiD = np.concatenate([phiG[..., :3] @ T[0], phiG[..., 3:] @ T[1]], -1)
                 Jg = np.concatenate([np.concatenate([Jl @ phiX, JX], 1),
                                      np.concatenate([Jl @ phiY, JY], 1)], -1).reshape(-1, 12)
                 Jd = np.concatenate([Jl @ phiD, JD], 1).reshape(-1, 6)
@@ -323,13 +335,16 @@ class BundleProblem:
 
     # ---------------------------------------------------------------------- normal eqs
     def normal(self, r, Jg, Jd, w):
+        """Blocks of JᵀJ and Jᵀr: U (ng, ng), V (N, 6, 6), W (N, ng, 6), bg (ng,), bd (N, 6)."""
         sw = np.sqrt(w)
         Jg, Jd, r = Jg * sw[:, None], Jd * sw[:, None], r * sw
         U = Jg.T @ Jg
-        R = len(r)
-        V = (self.agg @ (Jd[:, :, None] * Jd[:, None, :]).reshape(R, 36)).reshape(-1, 6, 6)
-        W = (self.agg @ (Jg[:, :, None] * Jd[:, None, :]).reshape(R, self.ng * 6)).reshape(
-            -1, self.ng, 6)
+        V = np.empty((self.N, 6, 6))
+        W = np.empty((self.N, self.ng, 6))
+        for i, rows in enumerate(self.view_rows):  # small products per view (BLAS)
+            d = Jd[rows]
+            V[i] = d.T @ d
+            W[i] = Jg[rows].T @ d
         bg = Jg.T @ r
         bd = self.agg @ (Jd * r[:, None])
         return U, V, W, bg, bd
@@ -362,10 +377,10 @@ class BundleProblem:
         Sinv, Qii, Qgi = Q
         sw = np.sqrt(w)
         Jg, Jd = Jg * sw[:, None], Jd * sw[:, None]
-        v = self.row_view
-        h = np.einsum("ra,ab,rb->r", Jg, Sinv, Jg)
-        h += 2 * np.einsum("ra,rab,rb->r", Jg, Qgi[v], Jd)
-        h += np.einsum("ra,rab,rb->r", Jd, Qii[v], Jd)
+        h = np.sum((Jg @ Sinv) * Jg, axis=1)
+        for i, rows in enumerate(self.view_rows):
+            g, d = Jg[rows], Jd[rows]
+            h[rows] += np.sum((2.0 * (g @ Qgi[i]) + d @ Qii[i]) * d, axis=1)
         return h
 
     def information(self, U, V, W):
