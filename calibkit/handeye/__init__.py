@@ -19,7 +19,13 @@ re-exports their public names (``from calibkit.handeye import X`` as before):
 - ``solvers`` — the OpenCV closed forms (:func:`solve_opencv`, :func:`closed_form`), each
   checked and scored by :func:`loop_residuals`.
 - ``refinement`` — :func:`refine`: nonlinear least squares over X, Y and each robot pose's
-  error, with the covariance of X; :func:`robot_sigma_from_accuracy`.
+  error, with the covariance of X; :func:`robot_sigma_from_accuracy`. Its engine ``bundle``:
+  sparse bundle adjustment (analytic Jacobians, Schur complement on the per-view blocks,
+  robust loss, variance components estimated from the data).
+- ``robot_errors`` — :func:`kinematic_prior`: the robot's systematic pose error as kinematic
+  parameter errors (joint readings + model), estimated with X and Y.
+- ``holdout`` — :func:`kfold_loop_error`: the k-fold hold-out loop error of the refinement and
+  of every closed form on the same folds (:class:`HoldoutResult`).
 - ``planning`` — :func:`plan_views` (joint poses that show the board from diverse
   orientations), :func:`recommend_views` (the next views that shrink X's uncertainty most).
 - ``sessions`` — :class:`HandEyeSession` (joint readings and images as exported),
@@ -42,6 +48,8 @@ from calibkit.handeye.outliers import OutlierReport, reject_outliers, screw_cong
 from calibkit.handeye.planning import plan_views, recommend_views
 from calibkit.handeye.refinement import (INTRINSIC_NAMES, RefineResult, refine,
                                          robot_sigma_from_accuracy)
+from calibkit.handeye.holdout import HoldoutResult, kfold_loop_error
+from calibkit.handeye.robot_errors import kinematic_prior
 from calibkit.handeye.sessions import HandEyeSession, store_session
 from calibkit.handeye.solvers import (ALL_METHODS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS,
                                       MethodResult, closed_form, loop_residuals, solve_opencv)
@@ -59,5 +67,6 @@ __all__ = [
     "HandEyeResult", "calibrate_handeye", "HandEyeSession", "rotation_angle_deg",
     "figaroh_ur10_handeye", "ipa_handeye", "store_session", "robot_sigma_from_accuracy",
     "transform_error", "board_for_cell", "set_handeye", "setup_for_cell", "HandEyeViews",
-    "assemble", "HandEyeRun", "run_step", "write_step",
+    "assemble", "HandEyeRun", "run_step", "write_step", "HoldoutResult", "kfold_loop_error",
+    "kinematic_prior",
 ]

@@ -1,10 +1,13 @@
 """Nonlinear least-squares refinement of X and Y from the best closed form, with covariance.
 
-:func:`refine` solves (scipy's ``least_squares``) over X, Y and each robot pose's error
-(modelled with its stated σ, :func:`robot_sigma_from_accuracy`), minimising the reprojection
+:func:`refine` solves over X, Y and each robot pose's error (prior σ from
+:func:`robot_sigma_from_accuracy`, then estimated from the data; optionally driven by the
+robot's kinematic errors, :mod:`calibkit.handeye.robot_errors`), minimising the reprojection
 error of the board corners (or, with board poses only, their pose error), started from the best
 closed form; it gives the covariance of X (and, optionally, refined intrinsics: a bundle
-adjustment in which the robot's motions also constrain the camera).
+adjustment in which the robot's motions also constrain the camera). The engine is
+:mod:`calibkit.handeye.bundle` (analytic, block-sparse); the previous scipy ``least_squares``
+implementation on a finite-difference Jacobian stays as ``solver="finite-difference"``.
 
 Shapes and units: robot poses (N, 4, 4), m; robot pose errors (N, 6) rad, m in the flange
 frame; 1-σ of X and Y (6,) deg ×3 then mm ×3; covariance (12, 12) of ``[ξ_X, ξ_Y]`` (rad, m).
