@@ -300,10 +300,21 @@ def handeye_section(cell, result) -> str:
     rf = d.get("refine") or {}
     if rf:
         out.append(escape(
-            f"Refinement ({rf.get('kind')}): corner noise {fmt(rf.get('sigma_px'), 'px')}, "
-            f"robot pose error {fmt(rf.get('robot_sigma_mm'), 'mm')} and "
-            f"{fmt(rf.get('robot_sigma_deg'), '°')} per axis (from the robot model's stated "
-            "accuracy, widened if the data demand it).") + "\n\n")
+            f"Refinement ({rf.get('kind')}, {rf.get('solver', 'bundle')}): corner noise "
+            f"{fmt(rf.get('sigma_px'), 'px')}, robot pose error "
+            f"{fmt(rf.get('robot_sigma_mm'), 'mm')} and {fmt(rf.get('robot_sigma_deg'), '°')} "
+            f"per axis (estimated from the data); robot errors modelled as "
+            f"{rf.get('robot_errors', 'white per view')}.") + "\n\n")
+    ho = d.get("holdout") or {}
+    if ho.get("methods"):
+        out.append(escape(f"{ho.get('k')}-fold hold-out: the board pose of each held-out view "
+                          "predicted through X, Y and its robot pose, solved on the other "
+                          "folds (median over the held-out views):") + "\n\n")
+        rows = [[m, fmt(v.get("position_median_mm"), "mm"),
+                 fmt(v.get("rotation_median_deg"), "°"), fmt(v.get("position_rms_mm"), "mm"),
+                 fmt(v.get("rotation_rms_deg"), "°")] for m, v in ho["methods"].items()]
+        out.append(table(["method", "position (median)", "rotation (median)", "position (RMS)",
+                          "rotation (RMS)"], rows))
     out.append(image(cell, STEP, "methods.png", width="90%"))
 
     # ---- diagnostics
