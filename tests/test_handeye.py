@@ -329,7 +329,7 @@ def test_result_record_and_report_section(rendered, virtual_cell_factory):
     for key, unit in (("position_scatter_mm", "mm"), ("rotation_scatter_deg", "°")):
         assert escape(fmt(s[key], unit)) in text
     assert "cam2flange" in text and "DANIILIDIS" in text and "#verdict(true)" in text
-    assert "4-fold hold-out" in text  # the honest validation is in the report
+    assert escape("4-fold hold-out") in text  # the honest validation is in the report
     h = stored.data["holdout"]["methods"]["calibkit refined"]
     assert escape(fmt(h["position_median_mm"], "mm")) in text
     assert stored.data["verdicts"]["position"] is True
