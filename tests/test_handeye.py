@@ -329,7 +329,8 @@ def test_result_record_and_report_section(rendered, virtual_cell_factory):
     for key, unit in (("position_scatter_mm", "mm"), ("rotation_scatter_deg", "°")):
         assert escape(fmt(s[key], unit)) in text
     assert "cam2flange" in text and "DANIILIDIS" in text and "#verdict(true)" in text
-    assert escape("4-fold hold-out") in text  # the honest validation is in the report
+    k = stored.data["holdout"]["k"]  # 10 views: 3 folds keep 6 or more training views
+    assert k == 3 and escape(f"{k}-fold hold-out") in text  # the honest validation
     h = stored.data["holdout"]["methods"]["calibkit refined"]
     assert escape(fmt(h["position_median_mm"], "mm")) in text
     assert stored.data["verdicts"]["position"] is True
