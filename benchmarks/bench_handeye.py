@@ -249,6 +249,55 @@ def systematic(seeds: int, n_views: int = 15, setup: str = "eye_in_hand") -> pd.
     return med
 
 
+def sample_session() -> pd.DataFrame:
+    """The recorded sample session (``sample_data/07_handeye``: virtual UR10e of seed 7 with
+    kinematic errors, 12 images, joint readings through the nominal model) solved from its
+    images and as a pose-only split (the PnP board poses + the joint readings, no corners),
+    with white or kinematic robot errors: X against the truth of seed 7 and the 4-fold
+    hold-out ratios to the best closed form on the same folds."""
+    import tempfile
+
+    from calibkit.cell import Cell
+    from calibkit.io.camera import read_image
+    from calibkit.io.handeye import read_handeye_poses
+    from calibkit.workflow.virtual.collect import open_plain
+
+    folder = DATASETS.parent / "07_handeye"
+    model = calibkit.load_model("ur10e")
+    poses = read_handeye_poses(folder / "poses.csv")
+    board = he.config.board_from_config({"squares_x": 9, "squares_y": 7, "square_mm": 30,
+                                         "marker_mm": 22, "dictionary": "DICT_5X5_100"})
+    dets = vi.detect_boards([read_image(folder / n) for n in poses.images], board)
+    intr = vi.calibrate_intrinsics(dets, board)
+    vc = Cell.create(Path(tempfile.mkdtemp()) / "v", robot="ur10e", virtual_seed=7)
+    X_true = make_rig(open_plain(vc), "eye_in_hand").X_true
+    F = model.fk(poses.q)
+    C = vi.board_poses(dets, intr.intrinsics).target2cam
+    rows = []
+    for inp in ("images", "pose-only"):
+        for robot in ("white", "kinematic"):
+            kin = {"joints": poses.q, "model": model} if robot == "kinematic" else {}
+            if inp == "images":
+                r = he.calibrate_handeye(F, setup="eye_in_hand", detections=dets,
+                                         intrinsics=intr.intrinsics, board=board,
+                                         intrinsics_result=intr,
+                                         robot_sigma=he.robot_sigma_from_accuracy(None), **kin)
+            else:
+                r = he.calibrate_handeye(F, C, "eye_in_hand", board=board,
+                                         robot_sigma=he.robot_sigma_from_accuracy(None), **kin)
+            rot, tr = he.transform_error(r.X, X_true)
+            e = np.array([he.transform_error(m.X, X_true) for m in r.methods
+                          if m.ok and m.name in he.ALL_METHODS])
+            hp, hr = r.holdout.ratios()
+            rows.append({"input": inp, "robot errors": robot, "X_rot_deg": float(rot),
+                         "X_trans_mm": float(tr), "best_closed_form_rot_deg": e[:, 0].min(),
+                         "best_closed_form_trans_mm": e[:, 1].min(),
+                         "holdout_mm": r.holdout.summary()["holdout_position_mm"],
+                         "holdout_ratio_trans": hp, "holdout_ratio_rot": hr,
+                         "refine_s": r.refined.seconds})
+    return pd.DataFrame(rows).set_index(["input", "robot errors"])
+
+
 def _predict(F, X, Y, setup):
     from calibkit import se3
 
@@ -343,12 +392,15 @@ def main(argv=None) -> int:
     ap.add_argument("--size", default="1280x960")
     ap.add_argument("--setup", default="eye_in_hand", choices=he.SETUPS)
     ap.add_argument("--no-real", action="store_true")
-    ap.add_argument("--only", choices=("systematic",), help="run one part only")
+    ap.add_argument("--only", choices=("systematic", "sample", "timing"),
+                    help="run one part only")
     args = ap.parse_args(argv)
     size = tuple(int(v) for v in args.size.lower().split("x"))
     pd.set_option("display.width", 160)
-    if args.only == "systematic":
-        print(systematic(min(args.seeds, 10)).round(4).to_string())
+    if args.only:
+        part = {"systematic": lambda: systematic(min(args.seeds, 10)), "sample": sample_session,
+                "timing": lambda: timing(args.setup)}[args.only]
+        print(part().round(4).to_string())
         return 0
     levels = [("spec: robot 0.1 mm / 0.01°", (1e-4, np.radians(0.01))),
               ("accurate robot 0.01 mm / 0.001°", (1e-5, np.radians(0.001)))]
@@ -420,6 +472,9 @@ def main(argv=None) -> int:
           "4-fold hold-out loop error (median over seeds; ratios to the best closed form, "
           "chosen per metric against the truth / on the folds)")
     print(systematic(min(args.seeds, 10)).round(4).to_string())
+    print("\nThe sample session (sample_data/07_handeye, truth of seed 7), from its images and "
+          "as pose-only pairs:")
+    print(sample_session().round(4).to_string())
     deg = degenerate_sets(args.seeds)
     rate = deg.groupby("set")[["detected", "raised"]].mean()
     print("\nDegenerate sets detected (share of seeds):")
