@@ -254,3 +254,26 @@ def test_kinematic_robot_errors_predict_held_out_views():
     assert e_k[1] < 0.9 * e_w[1] and e_k[1] < 0.2, (e_k, e_w)
     assert res["kin"].robot_sigma[0] < 0.5 * res["white"].robot_sigma[0]  # the white rest
     assert res["kin"].kinematic_theta.shape == (len(names),)
+
+
+def test_kinematic_prior_units_and_the_identified_sigmas():
+    """J moves the flange as the model does (finite differences of fk), lengths and angles get
+    the class prior, an identified parameter its own σ; base and tool are left out."""
+    from calibkit.handeye.robot_errors import UNCALIBRATED_SIGMA, kinematic_prior
+
+    q = np.array([[0.3, -1.2, 1.5, -1.7, -1.5, 0.4], [0.1, -1.0, 1.2, -1.9, -1.6, 1.0]])
+    J, sig, names = kinematic_prior(MODEL, q, param_std={names_k: 2e-5 for names_k in
+                                                          ["elbow_joint.theta"]})
+    k = names.index("elbow_joint.theta")
+    assert sig[k] == 2e-5
+    a = [i for i, n in enumerate(names) if n.endswith(".a")][0]
+    assert sig[a] == UNCALIBRATED_SIGMA["length"]
+    p0 = MODEL.nominal_params.copy()
+    full = list(MODEL.param_names)
+    h = 1e-7
+    for i in (a, k):
+        p1 = p0.copy()
+        p1[full.index(names[i])] += h
+        D = se3.inverse(MODEL.fk(q, p0)) @ MODEL.fk(q, p1)  # = E(δ) in the flange frame
+        num = np.hstack([se3.rotvec_from_matrix(D[:, :3, :3]), D[:, :3, 3]]) / h
+        np.testing.assert_allclose(num, J[:, :, i], atol=1e-5)

@@ -24,7 +24,7 @@ UNCALIBRATED_SIGMA = {"angle": np.radians(0.05), "length": 0.5e-3}
 CALIBRATED_SIGMA = {"angle": np.radians(0.01), "length": 0.1e-3}
 
 
-def kinematic_prior(model, q, calibrated: bool = False, accuracy_mm=None):
+def kinematic_prior(model, q, calibrated: bool = False, accuracy_mm=None, param_std=None):
     """Jacobian of the flange pose errors w.r.t. the joint parameters, and their prior σ.
 
     Parameters
@@ -38,6 +38,9 @@ def kinematic_prior(model, q, calibrated: bool = False, accuracy_mm=None):
     accuracy_mm : float, optional
         The model's validation RMS (04_identify), mm: scales the calibrated prior (0.5 mm ↔
         :data:`CALIBRATED_SIGMA`).
+    param_std : dict, optional
+        1-σ of the parameters the identification estimated (04_identify's ``data["std"]``,
+        name → rad or m): their prior σ; the others keep the class prior above.
 
     Returns
     -------
@@ -63,4 +66,8 @@ def kinematic_prior(model, q, calibrated: bool = False, accuracy_mm=None):
         scale = float(accuracy_mm) / 0.5
     sigma = np.array([base["length"] if names[k].rsplit(".", 1)[1] in ("a", "d")
                       else base["angle"] for k in keep]) * scale
+    for j, k in enumerate(keep):
+        v = (param_std or {}).get(names[k])
+        if v is not None and np.isfinite(v) and v > 0:
+            sigma[j] = max(float(v), 1e-7)
     return out, sigma, [names[k] for k in keep]

@@ -299,7 +299,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
                       on_inconsistent: str = "raise", refine_intrinsics=True,
                       intrinsics_result=None, model_used: str = "",
                       holdout_folds: int = 4, joints=None, model=None,
-                      model_calibrated: bool = False, model_accuracy_mm=None) -> HandEyeResult:
+                      model_calibrated: bool = False, model_accuracy_mm=None,
+                      model_param_std=None) -> HandEyeResult:
     """The hand-eye step from robot poses and board poses (and, better, the detections).
 
     Parameters
@@ -343,6 +344,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
         The model is 04_identify's (a tighter prior on its kinematic errors).
     model_accuracy_mm : float, optional
         Its validation RMS, mm (scales that prior).
+    model_param_std : dict, optional
+        The identification's 1-σ per estimated parameter (name → rad / m): their prior σ.
 
     Returns
     -------
@@ -424,7 +427,8 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     kin = {}
     if joints is not None and model is not None:
         Jk, sk, kin_names = kinematic_prior(model, np.asarray(joints, float)[idx],
-                                            model_calibrated, model_accuracy_mm)
+                                            model_calibrated, model_accuracy_mm,
+                                            model_param_std)
         kin = {"kin_jacobian": Jk, "kin_sigma": sk}
     ref = refine(Fu, best.X, best.Y, setup, views=views, intrinsics=intrinsics,
                  target2cam=Cu, robot_sigma=robot_sigma, point=point,

@@ -251,11 +251,17 @@ def run_step(cell, files, setup: str | None = None, robot_sigma=None,
         C = np.where(np.isfinite(C), se3.inverse(np.nan_to_num(C)), np.nan)
     kin = {}
     if views.q is not None and not inv_f:
+        std = None
+        if cm.calibrated and cm.upstream is not None:
+            std = {k: float(v) for k, v in (cm.upstream.data.get("std") or {}).items()
+                   if v is not None}
         kin = {"joints": views.q, "model": cm.model, "model_calibrated": cm.calibrated,
-               "model_accuracy_mm": cm.accuracy_mm}
+               "model_accuracy_mm": cm.accuracy_mm, "model_param_std": std}
         said.append("robot pose errors: the model's kinematic errors (estimated with X and Y, "
-                    f"prior of {'a calibrated' if cm.calibrated else 'an uncalibrated'} arm) "
-                    "plus a white rest per view")
+                    "prior: " + (f"04_identify's σ of its {len(std)} parameters, the class "
+                                 "prior of a calibrated arm for the rest" if std else
+                                 f"{'a calibrated' if cm.calibrated else 'an uncalibrated'} "
+                                 "arm") + ") plus a white rest per view")
     if views.images is not None and not inv_c:
         res = calibrate_handeye(F, setup=setup, detections=dets, intrinsics=intrinsics,
                                 board=board, intrinsics_result=intr, robot_sigma=robot_sigma,
