@@ -7,17 +7,25 @@ of a fixed camera); ``plan_views`` picks the poses, the virtual camera renders e
 intrinsics and solves the board poses, and the robot poses handed to the solvers carry Gaussian
 noise (default 0.1 mm and 0.01° per axis). Every method is compared with the true X; the figure
 of merit is the median error over the seeds, and the ratio of calibkit's to the best OpenCV
-method's. Part 2 — degenerate sets (rotation about one axis only, pure translations) must be
-detected every time. The same sessions are also solved with a 10x more accurate robot, and
-the "robot-noise floor" (the best closed form fed the *true* board poses, image noise removed)
-shows how much any estimator could gain at the stated robot noise. Part 3 — real data: the FIGAROH UR10e flange camera (23 poses, direction of
-the board pose unknown) and the IPA UR10 tracker/T-Mac pairs (the same AX = YB geometry): the
-conventions found, and the loop consistency (scatter of the target's pose) per method.
+method's. Side by side in the same run: the refinement before (the finite-difference solver,
+same start) and after (the bundle adjustment), the pose-only refinement (board poses, no
+corners), an oracle with the camera's true intrinsics, the "robot-noise floor" (the best closed
+form fed the *true* board poses) and the maximum-likelihood floor (the bundle adjustment on the
+true board poses), seconds per refinement, and the 4-fold hold-out ratios. The same sessions
+are also solved with a 10x more accurate robot. Then: seconds per refinement for 25 and 100
+views (before / after); the systematic robot error (a UR10e with kinematic errors through the
+nominal model: white vs kinematic robot errors); the recorded sample session (images and
+pose-only, truth of seed 7); degenerate sets (rotation about one axis only, pure translations)
+must be detected every time. Real data: the FIGAROH UR10e flange camera (23 poses, direction
+of the board pose unknown, joint readings) and the IPA UR10 tracker/T-Mac pairs (the same
+AX = YB geometry, no joints): the conventions found, the loop consistency per method, and the
+4-fold hold-out loop error of every method on the same folds.
 
 Run::
 
     .venv/bin/python benchmarks/bench_handeye.py                # 20 seeds, 15 views, 1280x960
     .venv/bin/python benchmarks/bench_handeye.py --seeds 5 --size 640x480 --setup eye_to_hand
+    .venv/bin/python benchmarks/bench_handeye.py --only timing  # or systematic, sample
 
 Not a timed test; prints tables.
 """
