@@ -1,10 +1,13 @@
 """Nonlinear least-squares refinement of X and Y from the best closed form, with covariance.
 
-:func:`refine` solves (scipy's ``least_squares``) over X, Y and each robot pose's error
-(modelled with its stated σ, :func:`robot_sigma_from_accuracy`), minimising the reprojection
+:func:`refine` solves over X, Y and each robot pose's error (prior σ from
+:func:`robot_sigma_from_accuracy`, then estimated from the data; optionally driven by the
+robot's kinematic errors, :mod:`calibkit.steps.handeye.robot_errors`), minimising the reprojection
 error of the board corners (or, with board poses only, their pose error), started from the best
 closed form; it gives the covariance of X (and, optionally, refined intrinsics: a bundle
-adjustment in which the robot's motions also constrain the camera).
+adjustment in which the robot's motions also constrain the camera). The engine is
+:mod:`calibkit.steps.handeye.bundle` (analytic, block-sparse); the previous scipy ``least_squares``
+implementation on a finite-difference Jacobian stays as ``solver="finite-difference"``.
 
 Shapes and units: robot poses (N, 4, 4), m; robot pose errors (N, 6) rad, m in the flange
 frame; 1-σ of X and Y (6,) deg ×3 then mm ×3; covariance (12, 12) of ``[ξ_X, ξ_Y]`` (rad, m).
@@ -183,7 +186,18 @@ class RefineResult:
     intrinsics : CameraIntrinsics or None
         Refined intrinsics (``refine_intrinsics=True``).
     robot_sigma : (float, float)
-        Robot pose σ per axis used in the end (m, rad): the one given, or widened.
+        Robot pose σ per axis used in the end (m, rad): the one given, or widened (the
+        finite-difference solver), or estimated from the data (bundle).
+    weights : (M,) array or None
+        Robust-loss weights of the data rows (bundle; 1 for inliers).
+    redundancy : dict or None
+        Redundancy of each variance-component group (``data``, ``robot``, ``kinematic``).
+    solver : str
+        ``"bundle"`` or ``"finite-difference"``.
+    kinematic_theta : (P,) array or None
+        The robot's kinematic parameter errors estimated with X and Y (``kin_jacobian``),
+        named by ``kinematic_names``; ``kinematic_scale`` is the variance component of their
+        prior (1: the prior σ fits the data).
     """
 
     X: np.ndarray
@@ -204,6 +218,12 @@ class RefineResult:
     information: np.ndarray | None = field(default=None, repr=False)
     x: np.ndarray | None = field(default=None, repr=False)
     robot_sigma: tuple = (np.nan, np.nan)
+    weights: np.ndarray | None = field(default=None, repr=False)
+    redundancy: dict | None = None
+    solver: str = "bundle"
+    kinematic_theta: np.ndarray | None = None
+    kinematic_scale: float = np.nan
+    kinematic_names: list | None = None
 
 
 def _std6(cov6: np.ndarray) -> np.ndarray:
@@ -214,7 +234,9 @@ def _std6(cov6: np.ndarray) -> np.ndarray:
 def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsics=None,
            target2cam=None, robot_sigma=(1e-4, np.radians(0.01)), sigma_px=None,
            sigma_cam=None, point=None, refine_intrinsics=False,
-           adapt_robot_sigma: bool = True, iterations: int = 6) -> RefineResult:
+           adapt_robot_sigma: bool = True, iterations: int = 6, solver: str = "bundle",
+           loss: str = "huber", f_scale: float = 3.0, kin_jacobian=None, kin_sigma=None
+           ) -> RefineResult:
     """Nonlinear least-squares hand-eye refinement from a closed-form start.
 
     Unknowns: X, Y, and an error δ_i of every robot pose (6 per view, prior σ =
@@ -225,10 +247,14 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     the lateral position) is estimated from the residuals by ``iterations`` rounds of
     variance-component estimation.
 
-    Solved with scipy's ``least_squares`` (Levenberg-Marquardt) on a finite-difference
-    Jacobian that exploits the block structure (view i's residuals depend on δ_i only). Gross
-    outliers are expected to be gone already (screw congruence, per-view RMS); the covariance
-    is ``(JᵀJ)⁻¹`` scaled by the reduced χ² when it exceeds 1.
+    ``solver="bundle"`` (default, :mod:`calibkit.steps.handeye.bundle`): analytic Jacobians,
+    the views' 6×6 blocks eliminated (Schur complement), Levenberg-Marquardt; the noise
+    levels (σ_px, σ_robot — or the board pose σ per camera axis) are variance components
+    estimated from the data, and a robust loss (``loss``, ``f_scale`` in σ) down-weights bad
+    corners. ``solver="finite-difference"``: the previous implementation (scipy's
+    ``least_squares`` on a block finite-difference Jacobian, σ_robot widened ×1.5 when the
+    robot errors fill their prior), kept as the benchmark's baseline. The covariance is
+    ``(JᵀJ)⁻¹`` scaled by the reduced χ² when it exceeds 1.
 
     Parameters
     ----------
@@ -262,6 +288,16 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
         fit; the σ used is in :attr:`RefineResult.robot_sigma`.
     iterations : int
         Rounds of noise-level estimation.
+    solver : {"bundle", "finite-difference"}
+    loss : {"huber", "soft_l1", "linear"}
+        Robust loss of the corner (or board pose) residuals (bundle solver).
+    f_scale : float
+        Residual, in σ, beyond which the robust loss down-weights (bundle solver).
+    kin_jacobian : (N, 6, P) array, optional
+        The robot's systematic error as kinematic parameter errors (bundle solver; see
+        :func:`calibkit.steps.handeye.robot_errors.kinematic_prior`): δ_i = J_i θ + white.
+    kin_sigma : (P,) array, optional
+        Prior σ of θ (scaled by a variance component estimated from the data).
 
     Returns
     -------
@@ -280,6 +316,25 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     if kind == "reprojection" and len(views) != len(F):
         raise DataError(f"{len(views)} views for {len(F)} robot poses.", where="refine",
                         fix="pass one view per valid robot pose, in the same order.")
+    if solver == "bundle":
+        from calibkit.steps.handeye.bundle import bundle_refine
+
+        free = prob_free = []
+        if kind == "reprojection":
+            free = (list(INTRINSIC_NAMES) if refine_intrinsics is True else
+                    [] if not refine_intrinsics else [str(f) for f in refine_intrinsics])
+            prob_free = [f for f in free if f not in INTRINSIC_NAMES]
+        if prob_free:
+            raise DataError(f"Unknown intrinsic parameter(s) {prob_free}.", where="refine",
+                            fix=f"choose among {', '.join(INTRINSIC_NAMES)}.")
+        return bundle_refine(F, X0, Y0, setup, views, intrinsics, target2cam, robot_sigma,
+                             sigma_px, sigma_cam, point, free, loss, f_scale,
+                             estimate_robot_sigma=adapt_robot_sigma,
+                             rounds=max(iterations, 10), kin_jacobian=kin_jacobian,
+                             kin_sigma=kin_sigma)
+    if solver != "finite-difference":
+        raise DataError(f"Unknown refinement solver {solver!r}.", where="refine",
+                        fix="use 'bundle' or 'finite-difference'.")
     if kind == "pose":
         s_cam = (np.array([np.radians(0.05)] * 3 + [0.5e-3, 0.5e-3, 2e-3])
                  if sigma_cam is None else np.asarray(sigma_cam, float))
@@ -356,7 +411,7 @@ def refine(flange2base, X0, Y0, setup: str = "eye_in_hand", views=None, intrinsi
     return RefineResult(X, Y, _std6(cov[:6, :6]), _std6(cov[6:, 6:]), cov, rms,
                         float(s_px) if kind == "reprojection" else np.nan, s_cam, delta[:, :6],
                         kind, per, new_intr, int(sol.nfev), time.perf_counter() - t0, prob,
-                        info, x, (float(rs[0]), float(rs[1])))
+                        info, x, (float(rs[0]), float(rs[1])), solver="finite-difference")
 
 
 def robot_sigma_from_accuracy(accuracy_mm=None, lever_m: float = 0.6) -> tuple[float, float]:

@@ -26,8 +26,10 @@ from calibkit.core.errors import DataError
 from calibkit.steps.handeye.conventions import ConventionCheck, check_conventions
 from calibkit.steps.handeye.data import _NAMES, _check_setup, check_inputs, transform_error
 from calibkit.steps.handeye.diagnostics import MotionDiagnostics, diagnose_motions, require_observable
+from calibkit.steps.handeye.holdout import kfold_loop_error
 from calibkit.steps.handeye.outliers import OutlierReport, reject_outliers, screw_congruence
 from calibkit.steps.handeye.refinement import INTRINSIC_NAMES, RefineResult, refine
+from calibkit.steps.handeye.robot_errors import kinematic_prior
 from calibkit.steps.handeye.solvers import (ALL_METHODS, MethodResult, _best_closed_form,
                                       _reprojection_rms, closed_form, loop_residuals)
 
@@ -82,6 +84,23 @@ class HandEyeResult:
     board_poses: object = None
     warnings: list = field(default_factory=list)
     model_used: str = ""
+    holdout: object = None
+
+    def holdout_table(self):
+        """k-fold hold-out loop error per method (median and RMS over the held-out views: the
+        board point in mm, the rotation in deg), calibkit last; ``ratio_*`` columns relate
+        each to the best closed form on the same folds."""
+        import pandas as pd
+
+        if self.holdout is None:
+            return pd.DataFrame()
+        h = self.holdout
+        t = h.table.copy()
+        t["ratio_position"] = t["position_median_mm"] / t.loc[h.best_position,
+                                                               "position_median_mm"]
+        t["ratio_rotation"] = t["rotation_median_deg"] / t.loc[h.best_rotation,
+                                                                "rotation_median_deg"]
+        return t.rename_axis(f"{h.k}-fold hold-out")
 
     def methods_table(self, reference=None):
         """Methods side by side: scatter of the board pose (mm, deg), reprojection RMS, and
@@ -158,6 +177,8 @@ class HandEyeResult:
              "max_axis_angle_deg": self.diagnostics.max_axis_angle_deg}
         if self.refined.kind == "reprojection":
             s["refined_reprojection_rms_px"] = self.refined.rms
+        if self.holdout is not None:
+            s.update(self.holdout.summary())
         if self.intrinsics is not None:
             s["intrinsics_rms_px"] = self.intrinsics.rms_px
         return s
@@ -208,11 +229,22 @@ class HandEyeResult:
                             "axis_residual_deg": {k: float(v) for k, v in self.conventions.table[
                                 "axis_residual_deg"].items()}},
             "refine": {"kind": self.refined.kind, "sigma_px": self.refined.sigma_px,
+                       "sigma_cam": (None if self.refined.sigma_cam is None else
+                                     [float(v) for v in self.refined.sigma_cam]),
+                       "solver": self.refined.solver, "seconds": self.refined.seconds,
                        "rms": self.refined.rms, "nfev": self.refined.nfev,
+                       "robot_errors": ("kinematic parameters + white rest"
+                                        if getattr(self.refined, "kinematic_names", None)
+                                        else "white per view"),
+                       "kinematic_errors": ({n: float(v) for n, v in zip(
+                           self.refined.kinematic_names, self.refined.kinematic_theta)}
+                           if getattr(self.refined, "kinematic_names", None) else None),
                        "robot_sigma_mm": self.refined.robot_sigma[0] * 1e3,
                        "robot_sigma_deg": float(np.degrees(self.refined.robot_sigma[1]))},
             "warnings": list(self.warnings), "model": self.model_used,
         }
+        if self.holdout is not None:
+            data["holdout"] = self.holdout.to_dict()
         if self.intrinsics is not None:
             it = self.intrinsics
             data["intrinsics"] = {**it.intrinsics.to_dict(), "rms_px": it.rms_px,
@@ -265,7 +297,10 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
                       methods: Sequence[str] = ALL_METHODS,
                       robot_sigma=(1e-4, np.radians(0.01)), reject: bool = True,
                       on_inconsistent: str = "raise", refine_intrinsics=True,
-                      intrinsics_result=None, model_used: str = "") -> HandEyeResult:
+                      intrinsics_result=None, model_used: str = "",
+                      holdout_folds: int = 4, joints=None, model=None,
+                      model_calibrated: bool = False, model_accuracy_mm=None,
+                      model_param_std=None) -> HandEyeResult:
     """The hand-eye step from robot poses and board poses (and, better, the detections).
 
     Parameters
@@ -296,6 +331,21 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
         Kept in the result for the report.
     model_used : str
         Which kinematic model gave flange2base (for the record).
+    holdout_folds : int
+        k of the k-fold hold-out loop error of the refinement and of every closed form on
+        the same folds (:func:`calibkit.steps.handeye.holdout.kfold_loop_error`); 0: skip it.
+    joints : (N, n) array, optional
+        The joint readings that gave ``flange2base = model.fk(joints)``; with ``model`` the
+        refinement also estimates the robot's kinematic errors (its systematic pose error,
+        :func:`calibkit.steps.handeye.robot_errors.kinematic_prior`) and the hold-out predicts
+        through the corrected robot poses.
+    model : KinematicModel, optional
+    model_calibrated : bool
+        The model is 04_identify's (a tighter prior on its kinematic errors).
+    model_accuracy_mm : float, optional
+        Its validation RMS, mm (scales that prior).
+    model_param_std : dict, optional
+        The identification's 1-σ per estimated parameter (name → rad / m): their prior σ.
 
     Returns
     -------
@@ -374,14 +424,28 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     if refine_intrinsics is True:
         free = [n for n in INTRINSIC_NAMES if n != "k3" or (
             intrinsics_result is not None and not intrinsics_result.flags & cv2.CALIB_FIX_K3)]
+    kin = {}
+    if joints is not None and model is not None:
+        Jk, sk, kin_names = kinematic_prior(model, np.asarray(joints, float)[idx],
+                                            model_calibrated, model_accuracy_mm,
+                                            model_param_std)
+        kin = {"kin_jacobian": Jk, "kin_sigma": sk}
     ref = refine(Fu, best.X, best.Y, setup, views=views, intrinsics=intrinsics,
                  target2cam=Cu, robot_sigma=robot_sigma, point=point,
-                 refine_intrinsics=free if views is not None else False)
+                 refine_intrinsics=free if views is not None else False, **kin)
+    if kin:
+        ref.kinematic_names = kin_names
     lr = loop_residuals(Fu, Cu, ref.X, None, setup, point)
     rp = (_reprojection_rms(Fu, ref.X, ref.Y, setup, views, ref.intrinsics or intrinsics)
           if views is not None else np.nan)
     results.append(MethodResult("calibkit refined", "refined", ref.X, ref.Y, True, "",
                                 lr["position_rms_mm"], lr["rotation_rms_deg"], rp, ref.seconds))
+    hold = None
+    if holdout_folds and len(idx) >= 8:
+        hold = kfold_loop_error(Fu, Cu, setup, holdout_folds, point, views, intrinsics, methods,
+                                {"robot_sigma": robot_sigma,
+                                 "refine_intrinsics": free if views is not None else False},
+                                kin.get("kin_jacobian"), kin.get("kin_sigma"))
     return HandEyeResult(setup, _NAMES[setup][0], _NAMES[setup][1], ref.X, ref.Y, ref.X_std,
                          results, best.name, ref, diag, conv, outl, status, used, lr,
-                         intrinsics_result, detections, bp, warns + notes, model_used)
+                         intrinsics_result, detections, bp, warns + notes, model_used, hold)
