@@ -40,7 +40,7 @@ import yaml
 
 from calibkit import seal
 from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file  # noqa: F401 (re-exported)
-from calibkit.core.errors import CellError
+from calibkit.core.errors import CellError, yaml_problem
 
 SCHEMA = "calibkit.result/1"
 CELL_SCHEMA = "calibkit.cell/1"
@@ -287,7 +287,9 @@ class Cell:
         path = Path(path)
         if (robot is None) == (model_file is None):
             raise CellError("Give exactly one of robot= (a built-in name) or model_file= "
-                            "(a URDF or MDH file).", where=str(path))
+                            "(a URDF or MDH file).", where=str(path),
+                            fix=("pass robot='ur10e' (or another built-in name) or model_file=PATH, "
+                                 "not both."))
         if path.exists():
             if not path.is_dir():
                 raise CellError("A file is in the way of the new cell folder.", where=str(path),
@@ -367,10 +369,8 @@ class Cell:
         try:
             config = yaml.safe_load(yml.read_text(encoding="utf-8"))
         except (yaml.YAMLError, UnicodeDecodeError) as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            what = " ".join(str(getattr(e, "problem", None) or e).split())
-            raise CellError(f"cell.yaml is not valid YAML: {what}.", where=f"{yml}{at}",
+            what, at = yaml_problem(e, yml)
+            raise CellError(f"cell.yaml is not valid YAML: {what}.", where=at,
                             fix=by_hand) from None
         if not (isinstance(config, dict) and isinstance(config.get("robot"), dict)
                 and isinstance(config["robot"].get("source"), str)):
@@ -607,7 +607,9 @@ class Cell:
         """The result of ``step``; CellError naming the notebook to run if it has not run."""
         if not self.has_result(step):
             who = f"Step {for_step} needs {step}" if for_step else f"Step {step} has not been run"
-            raise CellError(f"{who}: run {notebook_for(step)} first.", where=f"cell {self.path}")
+            raise CellError(f"{who}: run {notebook_for(step)} first.", where=f"cell {self.path}",
+                            fix=("run that notebook (or `calibkit run CELL --step STEP`) and accept "
+                                 "its result."))
         return self.read_result(step)
 
     def upstream(self, step: str) -> dict[str, Result]:

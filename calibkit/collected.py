@@ -13,7 +13,7 @@ import numpy as np
 import yaml
 
 from calibkit import inputs as _inputs
-from calibkit.core.errors import CellError, DataError
+from calibkit.core.errors import CellError, DataError, yaml_problem
 from calibkit.io import read_measurements
 from calibkit.io.paired import read_paired
 
@@ -26,7 +26,10 @@ def read_mapping(path) -> dict:
     try:
         m = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise DataError(f"The column mapping is not valid YAML ({e}).", where=str(path)) from None
+        what, at = yaml_problem(e, path)
+        raise DataError(f"The column mapping is not valid YAML: {what}.", where=at,
+                        fix=("correct the YAML at the line named "
+                             "(docs/formats/03_collect.md#generic).")) from None
     if not isinstance(m, dict) or "joints" not in m or "points" not in m:
         raise DataError("The column mapping needs `joints:` and `points:`.", where=str(path),
                         fix="see docs/formats/03_collect.md#generic.")

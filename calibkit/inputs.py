@@ -114,9 +114,12 @@ def register(*new: InputKind) -> None:
     """Declare input kinds of a step (idempotent: a re-import replaces them)."""
     for k in new:
         if k.step not in _REGISTRY:
-            raise CalibkitError(f"InputKind {k.name!r} names an unknown step {k.step!r}.")
+            raise CalibkitError(f"InputKind {k.name!r} names an unknown step {k.step!r}.",
+                                fix="register the kind under one of calibkit.cell.STEPS.")
         if not re.fullmatch(r"[a-z][a-z0-9_]*", k.name):
-            raise CalibkitError(f"InputKind name {k.name!r} must be lower_snake_case.")
+            raise CalibkitError(f"InputKind name {k.name!r} must be lower_snake_case.",
+                                fix=("name the kind in lower_snake_case (it is also its folder "
+                                     "name)."))
         _REGISTRY[k.step][k.name] = k
 
 

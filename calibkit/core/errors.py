@@ -44,3 +44,33 @@ class DataError(CalibkitError):
 
 class CellError(CalibkitError):
     """A cell folder is missing, corrupted, or a step is run out of order."""
+
+
+def yaml_problem(exc: Exception, path) -> tuple[str, str]:
+    """One line saying what is wrong in a YAML file, and where (the file, line, column).
+
+    PyYAML's own message is 5–7 lines and names ``<unicode string>`` when the text was read
+    first; this keeps its problem and mark and names ``path`` instead.
+
+    Parameters
+    ----------
+    exc : Exception
+        A ``yaml.YAMLError`` (or ``UnicodeDecodeError``) raised while reading ``path``.
+    path : str or Path
+        The file that was read.
+
+    Returns
+    -------
+    what : str
+        The problem in one line ("mapping values are not allowed here").
+    where : str
+        ``"<path>, line L, column C"`` (or only the path when YAML gives no position).
+    """
+    mark = getattr(exc, "problem_mark", None)
+    at = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    if isinstance(exc, UnicodeDecodeError):
+        what = f"not UTF-8 text (byte {exc.start})"
+    else:
+        what = " ".join(str(getattr(exc, "problem", None) or exc).split())
+        what = what.replace("<unicode string>", str(path))
+    return what, f"{path}{at}"

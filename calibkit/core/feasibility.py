@@ -52,7 +52,8 @@ def _points(v, where: str) -> np.ndarray:
     p = np.atleast_2d(np.asarray(v, float))
     if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
         raise CalibkitError(f"{where} must be (3,) or (K, 3) finite values in m, got shape "
-                            f"{np.shape(v)}.", where=where)
+                            f"{np.shape(v)}.", where=where,
+                            fix="give points as (3,) or (K, 3) finite values in metres.")
     if np.abs(p).max() > 2.0:
         raise CalibkitError(f"{where} is {np.abs(p).max():.0f} from the flange: it looks like "
                             "millimetres where metres are expected.", where=where,
@@ -142,7 +143,8 @@ class CollisionModel:
         K = len(self.target_offset)
         r = np.broadcast_to(np.asarray(link_radius, float), (n + 1,)).copy()
         if np.any(r < 0) or not np.all(np.isfinite(r)):
-            raise CalibkitError("link_radius must be non-negative (m).", where="CollisionModel")
+            raise CalibkitError("link_radius must be non-negative (m).", where="CollisionModel",
+                                fix="give link_radius as a length >= 0 in metres.")
         self.radius = np.concatenate([r, np.full(K, float(nest_radius))])
         self.n_links = n + 1
         self.floor_z = None if floor_z is None else float(floor_z)

@@ -61,7 +61,8 @@ class MeasurementSet:
         where = self.source or "measurement set"
         if self.q.ndim != 2 or self.q.shape[1] != len(self.joint_names):
             raise DataError(f"Joint array has shape {self.q.shape} for {len(self.joint_names)} "
-                            "joint names.", where=where)
+                            "joint names.", where=where,
+                            fix="give one column of joint readings per joint name.")
         if self.points.ndim != 3 or self.points.shape[0] != n or self.points.shape[2] != 3:
             raise DataError(f"Point array has shape {self.points.shape}; expected ({n}, K, 3) "
                             f"for {n} poses.", where=where,
@@ -74,7 +75,8 @@ class MeasurementSet:
             if v is not None:
                 v = np.asarray(v, dtype=float)
                 if v.shape[0] != n:
-                    raise DataError(f"{name} has {v.shape[0]} rows for {n} poses.", where=where)
+                    raise DataError(f"{name} has {v.shape[0]} rows for {n} poses.", where=where,
+                                    fix="give one row per pose.")
                 setattr(self, name, v)
 
     @property

@@ -206,7 +206,9 @@ def _check_inputs(model, q, oracle_tool2base):
         T = np.asarray(oracle_tool2base, dtype=float)
     except (TypeError, ValueError):
         raise DataError("Joint readings and oracle poses must be numeric arrays.",
-                        where=where) from None
+                        where=where,
+                        fix=("pass joint readings (N, n) in rad and oracle poses (N, 4, 4) as "
+                             "numbers.")) from None
     if q.ndim == 1:
         q = q[None, :]
     if T.ndim == 2:
@@ -309,7 +311,8 @@ def identify_from_oracle(model: KinematicModel, q, oracle_tool2base, iterations:
     ang_names = _angular_parameters(model)
     if not ang_names:
         raise ModelError("The model has no revolute joint, so there is no angular offset.",
-                         where=f"model {model.name}")
+                         where=f"model {model.name}",
+                         fix="use the oracle on a model with revolute joints only.")
     if link_params is None:
         link_names = link_offset_parameters(model)
     else:

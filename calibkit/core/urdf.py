@@ -51,7 +51,9 @@ class PinocchioChain:
                     self.model = pin.buildModelFromXML(text)
             else:
                 if not Path(text).is_file():
-                    raise ModelError("URDF file not found.", where=text)
+                    raise ModelError("URDF file not found.", where=text,
+                                     fix=("check the path of the URDF (or pass the URDF text "
+                                          "itself)."))
                 check_urdf_tree(read_urdf_text(text), where)
                 with quiet_stderr(noise):
                     self.model = pin.buildModelFromUrdf(text)
@@ -71,7 +73,9 @@ class PinocchioChain:
             base_frame = frame_names[0]  # "universe"
         if tool_frame is None:
             if not links:
-                raise ModelError("The URDF has no links.", where=where)
+                raise ModelError("The URDF has no links.", where=where,
+                                 fix=("check the file: a URDF lists its <link> and <joint> elements "
+                                      "inside <robot>."))
             tool_frame = links[-1]
         for label, name in (("base_frame", base_frame), ("tool_frame", tool_frame)):
             if not m.existFrame(name):
@@ -114,7 +118,9 @@ class PinocchioChain:
                 self.types.append("prismatic")
             else:
                 raise ModelError(f"Joint {name!r} is a {short}; calibkit models revolute and "
-                                 "prismatic joints only.", where=where)
+                                 "prismatic joints only.", where=where,
+                                 fix=("make the joint fixed, revolute or prismatic in the URDF, or "
+                                      "choose the joints with --joints."))
         self.q_neutral = pin.neutral(m)
 
     def _ancestors(self, jid):

@@ -105,7 +105,8 @@ class CharucoBoardSpec:
         for name in ("square_length", "marker_length"):
             v = float(getattr(self, name))
             if not np.isfinite(v) or v <= 0:
-                raise DataError(f"{name} must be a positive length in m, got {v!r}.", where=where)
+                raise DataError(f"{name} must be a positive length in m, got {v!r}.", where=where,
+                                fix="give the length in metres (> 0).")
             if v > 1.0:
                 raise DataError(f"{name} = {v} m is larger than 1 m: millimetres given where "
                                 "metres are expected?", where=where,
@@ -278,12 +279,16 @@ class CameraIntrinsics:
         if dc.size > 5:
             raise DataError(f"{dc.size} distortion coefficients; calibkit uses the five of "
                             "OpenCV's standard model (k1, k2, p1, p2, k3).",
-                            where="CameraIntrinsics")
+                            where="CameraIntrinsics",
+                            fix=("give the five coefficients k1, k2, p1, p2, k3 (zeros for the "
+                                 "unused ones)."))
         d[:dc.size] = dc
         self.dist_coeffs = d
         if self.width <= 0 or self.height <= 0 or not np.all(np.isfinite(self.camera_matrix)):
             raise DataError("Camera size must be positive and the camera matrix finite.",
-                            where="CameraIntrinsics")
+                            where="CameraIntrinsics",
+                            fix=("give the image size in pixels (> 0) and a finite 3x3 camera "
+                                 "matrix."))
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float, dist_coeffs=(0, 0, 0, 0, 0),

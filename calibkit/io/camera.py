@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibkit.core.errors import DataError
+from calibkit.core.errors import DataError, yaml_problem
 
 __all__ = ["IMAGE_SUFFIXES", "sniff_image", "read_image", "sniff_intrinsics", "read_intrinsics",
            "write_intrinsics"]
@@ -150,7 +150,8 @@ def read_intrinsics(path):
         try:
             doc = yaml.safe_load(text.replace("%YAML:1.0", "", 1))
         except yaml.YAMLError as e:
-            raise DataError(f"Not YAML / JSON: {str(e).splitlines()[0]}", where=where,
+            what, at = yaml_problem(e, where)
+            raise DataError(f"Not YAML / JSON: {what}.", where=at,
                             fix="write the calibration with cv::FileStorage or as JSON.") from None
         if not isinstance(doc, dict):
             raise DataError("The intrinsics file is not a mapping of keys.", where=where,

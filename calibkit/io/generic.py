@@ -114,12 +114,17 @@ def read_generic_csv(path, mapping: dict) -> tuple[pd.DataFrame, MeasurementSet]
     if rot is not None:
         if not isinstance(rot, dict) or "columns" not in rot or len(rot["columns"]) != 3:
             raise DataError("'rotation' must be {'columns': [a, b, c], 'convention': 'XYZ', "
-                            "'unit': 'deg'}.", where="column mapping")
+                            "'unit': 'deg'}.", where="column mapping",
+                            fix=("write 'rotation' as {'columns': [a, b, c], 'convention': 'XYZ', "
+                                 "'unit': 'deg'} in the mapping "
+                                 "(docs/formats/03_collect.md#generic)."))
         needed += list(rot["columns"])
     if quat is not None:
         if len(quat) != 4:
             raise DataError("'quaternion' must list 4 columns [qx, qy, qz, qw].",
-                            where="column mapping")
+                            where="column mapping",
+                            fix=("list the 4 quaternion columns [qx, qy, qz, qw] in the mapping "
+                                 "(docs/formats/03_collect.md#generic)."))
         needed += list(quat)
     std = mapping.get("point_std")
     std_cols = None

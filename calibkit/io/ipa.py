@@ -348,7 +348,8 @@ def read_ipa_transform(path) -> np.ndarray:
                         fix="The file must hold 4 lines of 4 numbers.")
     T = np.array(rows)
     if not np.isfinite(T).all():
-        raise DataError("The transform has non-finite entries.", where=where)
+        raise DataError("The transform has non-finite entries.", where=where,
+                        fix="replace the NaN or infinite entry of the transform with its value.")
     if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
         raise DataError(f"The last row is {T[3].tolist()}, not [0, 0, 0, 1].", where=where,
                         fix="Give a homogeneous 4×4 transform.")

@@ -355,7 +355,8 @@ def read_drives(path, joint_names) -> dict:
                                 f"{len(joint_names)}.")
         if not k > 0:
             raise DataError(f"Torque constant {k} of joint {name} is not positive.",
-                            where=f"{where}, data row {r + 1}")
+                            where=f"{where}, data row {r + 1}",
+                            fix="give the joint's torque constant in N·m/A (> 0) in the file.")
         out[name] = float(k)
     miss = [n for n in joint_names if n not in out]
     if miss:

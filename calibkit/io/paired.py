@@ -116,7 +116,9 @@ def _time(df, col, where) -> np.ndarray:
         except (ValueError, TypeError):
             k = int(np.flatnonzero(v.isna().to_numpy())[0])
             raise DataError(f"Time stamp {df[col].iloc[k]!r} is neither seconds nor a date-time.",
-                            where=f"{where}, row {k}, column {col!r}") from None
+                            where=f"{where}, row {k}, column {col!r}",
+                            fix=("give time stamps in seconds or as ISO date-times "
+                                 "(2025-01-31T10:00:00.5).")) from None
         v = (ts - ts.iloc[0]).dt.total_seconds() + ts.iloc[0].timestamp()
     t = v.to_numpy(float)
     if len(t) > 1 and np.any(np.diff(t) < 0):
@@ -129,7 +131,9 @@ def _time(df, col, where) -> np.ndarray:
 def _table(path):
     t = load_table(path, comment="#", what="paired measurement file")
     if len(t.df) < 1:
-        raise DataError("The file has a header but no rows.", where=str(t.path))
+        raise DataError("The file has a header but no rows.", where=str(t.path),
+                        fix=("export the file again with its rows (the export stopped after the "
+                             "header?)."))
     return t
 
 
@@ -185,7 +189,9 @@ def read_joint_log(path, joint_names=None) -> dict:
         jcols = rtde or [c for c in rest if pd.to_numeric(df[c], errors="coerce").notna().any()]
         jn = [_split_unit(c)[0] for c in jcols]
     if not jcols:
-        raise DataError("The joint log has no joint columns.", where=f"{where}, header")
+        raise DataError("The joint log has no joint columns.", where=f"{where}, header",
+                        fix=("name the joint columns in the header "
+                             "(docs/formats/03_collect.md#joint_log)."))
     units = {_split_unit(c)[1] for c in jcols} - {None}
     unit = units.pop() if len(units) == 1 else (_header_unit(t.comments) or "rad")
     fac = angle_factor(unit, where=where)

@@ -39,7 +39,7 @@ def write_plan_csv(path, q, joint_names, role="fit", meta: dict | None = None):
     q = np.atleast_2d(np.asarray(q, float))
     if q.shape[1] != len(joint_names):
         raise DataError(f"{q.shape[1]} joint columns for {len(joint_names)} joint names.",
-                        where=str(path))
+                        where=str(path), fix="give one joint name per joint column of the plan.")
     roles = [role] * len(q) if isinstance(role, str) else list(role)
     lines = [PLAN_CSV_MAGIC, f"# joints: {','.join(joint_names)}",
              "# units: rad (revolute) / m (prismatic)"]
@@ -67,11 +67,14 @@ def read_plan_csv(path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
-        raise DataError(f"Cannot read the plan: {e.strerror}.", where=str(path)) from None
+        raise DataError(f"Cannot read the plan: {e.strerror}.", where=str(path),
+                        fix="check the path and that the file is readable.") from None
     lines = text.splitlines()
     if not lines or lines[0].strip() != PLAN_CSV_MAGIC:
         raise DataError("Not a calibkit pose plan (first line is not "
-                        f"{PLAN_CSV_MAGIC!r}).", where=str(path))
+                        f"{PLAN_CSV_MAGIC!r}).", where=str(path),
+                        fix=("import the plan.csv calibkit wrote (steps/03_collect/plan.csv), not "
+                             "another file."))
     meta, body = {}, []
     for ln in lines[1:]:
         if ln.startswith("#"):
@@ -82,17 +85,23 @@ def read_plan_csv(path) -> dict:
     header = body[0].split(",")
     if header[:2] != ["pose", "role"]:
         raise DataError("Plan table must start with columns pose,role.", where=f"{path}, line "
-                        f"{lines.index(body[0]) + 1}")
+                        f"{lines.index(body[0]) + 1}",
+                        fix=("keep the header calibkit wrote (pose,role,<joints>); write the plan "
+                             "again with notebook 03."))
     q, roles = [], []
     for k, ln in enumerate(body[1:]):
         cells = ln.split(",")
         if len(cells) != len(header):
             raise DataError(f"Row has {len(cells)} cells for {len(header)} columns.",
-                            where=f"{path}, pose row {k}")
+                            where=f"{path}, pose row {k}",
+                            fix=("give every row a value per column (write the plan again with "
+                                 "notebook 03)."))
         try:
             q.append([float(c) for c in cells[2:]])
         except ValueError:
-            raise DataError("Non-numeric joint value.", where=f"{path}, pose row {k}") from None
+            raise DataError("Non-numeric joint value.", where=f"{path}, pose row {k}",
+                            fix=("write joint values as numbers in rad / m (write the plan again "
+                                 "with notebook 03).")) from None
         roles.append(cells[1])
     return {"q": np.array(q).reshape(-1, len(header) - 2), "joint_names": header[2:],
             "role": roles, "meta": meta}

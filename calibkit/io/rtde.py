@@ -123,7 +123,8 @@ def read_rtde_csv(path) -> pd.DataFrame:
     if np.any(dt <= 0):
         r = int(np.flatnonzero(dt <= 0)[0]) + 2
         raise DataError("The RTDE time stamps do not increase.", where=f"{where}, data row {r}",
-                        fix="Record with --buffered (no skipped or repeated packages).")
+                        fix="Record again with the RTDE client's `record.py --buffered` (no skipped "
+                            "or repeated packages).")
     n = 0
     while f"actual_q_{n}" in df.columns:
         n += 1

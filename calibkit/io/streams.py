@@ -25,7 +25,8 @@ def _check_stream(t, x, what):
         raise DataError(f"The {what} log has {t.size} times for {x.shape[0]} samples.",
                         where=what, fix="Give one time stamp per sample.")
     if t.size < 3:
-        raise DataError(f"The {what} log has only {t.size} samples.", where=what)
+        raise DataError(f"The {what} log has only {t.size} samples.", where=what,
+                        fix="record a longer log (3 samples or more).")
     bad = ~np.isfinite(t) | ~np.isfinite(x).all(axis=1)
     if bad.any():
         raise DataError(f"The {what} log has {int(bad.sum())} samples with NaN or infinite "
@@ -119,13 +120,15 @@ def clock_offset(t_robot, q_robot, t_tracker, p_tracker, max_offset: float = 30.
     vr = _speed(tr, q, grid_r)
     if vr.std() == 0:
         raise DataError("The robot never moves in its log: there is no motion to align on.",
-                        where="robot joint log")
+                        where="robot joint log",
+                        fix="record the joint log while the robot runs its programme.")
     vr = (vr - vr.mean()) / vr.std()
     grid_t = np.arange(tt[0], tt[-1], dt)
     vt_all = _speed(tt, p, grid_t)
     if vt_all.std() == 0:
         raise DataError("The tracker target never moves in its log: nothing to align on.",
-                        where="tracker log")
+                        where="tracker log",
+                        fix="record the tracker while the robot moves its target.")
     mu, sd = vt_all.mean(), vt_all.std()
     best, best_c, cs = 0.0, -np.inf, []
     offsets = np.arange(-max_offset, max_offset + dt / 2, dt)

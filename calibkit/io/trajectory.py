@@ -121,7 +121,8 @@ def read_trajectory_csv(path) -> SampledTrajectory:
                         fix="Write it again with the step's notebook.") from None
     if not lines or lines[0].strip() != TRAJECTORY_MAGIC:
         raise DataError(f"Not a calibkit excitation trajectory (first line is not "
-                        f"{TRAJECTORY_MAGIC!r}).", where=f"{path}, line 1")
+                        f"{TRAJECTORY_MAGIC!r}).", where=f"{path}, line 1",
+                        fix="use the excitation trajectory calibkit wrote (notebook 06).")
     head, k = {}, 0
     while k < len(lines) and lines[k].startswith("#"):
         key, _, val = lines[k][1:].partition(":")
@@ -139,7 +140,8 @@ def read_trajectory_csv(path) -> SampledTrajectory:
                         where=str(path), fix="Write it again with the step's notebook.")
     if not np.all(np.isfinite(data)) or np.any(np.diff(data[:, 0]) <= 0):
         raise DataError("The excitation trajectory has a non-finite value or time that does "
-                        "not increase.", where=str(path))
+                        "not increase.", where=str(path),
+                        fix="write the trajectory again with notebook 06 (do not edit it by hand).")
     period = float(head["period_s"]) if "period_s" in head else None
     periods = int(float(head.get("periods", 1)))
     return SampledTrajectory(data[:, 0], data[:, 1:], names, period, periods)

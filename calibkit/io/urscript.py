@@ -37,7 +37,16 @@ __all__ = ["plan_program", "write", "parse", "Program", "Statement", "URScriptEr
 
 
 class URScriptError(DataError):
-    """A URScript text is not in the subset calibkit emits (or is malformed)."""
+    """A URScript text is not in the subset calibkit emits (or is malformed).
+
+    Without ``fix``, the message says what to do about such a programme: write it again with
+    calibkit (the programme was edited by hand, or is not one of calibkit's).
+    """
+
+    def __init__(self, what: str, where: str | None = None, fix: str | None = None):
+        super().__init__(what, where, fix or "write the programme again with calibkit (the "
+                         "step's notebook or `calibkit run`); a hand-edited programme must keep "
+                         "to the subset calibkit emits (docs/formats/03_collect.md).")
 
 
 def _num(v: float) -> str:
@@ -92,7 +101,8 @@ def plan_program(q, lower=None, upper=None, approach_offset: float = 0.01,
     if not np.all(np.isfinite(q)):
         bad = np.flatnonzero(~np.isfinite(q).all(axis=1))
         raise CalibkitError(f"Joint targets are not finite (poses {bad[:10].tolist()}).",
-                            where="plan_program")
+                            where="plan_program",
+                            fix="check the plan: every joint target must be a finite value in rad.")
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
         raise CalibkitError(f"Program name {name!r} is not a URScript identifier.",
                             where="plan_program", fix="Use letters, digits and underscores.")
@@ -100,9 +110,11 @@ def plan_program(q, lower=None, upper=None, approach_offset: float = 0.01,
                      ("acceleration", acceleration), ("approach_speed", approach_speed),
                      ("approach_acceleration", approach_acceleration)):
         if not (np.isfinite(v) and v > 0):
-            raise CalibkitError(f"{label} must be positive, got {v}.", where="plan_program")
+            raise CalibkitError(f"{label} must be positive, got {v}.", where="plan_program",
+                                fix="give a positive value.")
     if not (np.isfinite(settle_s) and settle_s >= 0):
-        raise CalibkitError(f"settle_s must be >= 0 s, got {settle_s}.", where="plan_program")
+        raise CalibkitError(f"settle_s must be >= 0 s, got {settle_s}.", where="plan_program",
+                            fix="give settle_s in seconds (>= 0).")
     pre = q - approach_offset
     if lower is not None:
         lo = np.asarray(lower, float)
@@ -119,7 +131,9 @@ def plan_program(q, lower=None, upper=None, approach_offset: float = 0.01,
         if bad.size:
             i, j = bad[0]
             raise CalibkitError(f"Pose {i}: joint {j + 1} target {q[i, j]:.4f} rad is above its "
-                                f"upper limit {hi[j]:.4f} rad.", where=f"pose {i}")
+                                f"upper limit {hi[j]:.4f} rad.", where=f"pose {i}",
+                                fix=("plan the poses inside the joint limits (or correct the "
+                                     "model's limits)."))
     N = len(q)
     out = [f"def {name}():"]
     if title:

@@ -92,7 +92,8 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
          f"({'smoke' if smoke else 'full'} mode): {', '.join(steps)}")
     for step in steps:
         if step not in nbs:
-            raise CalibkitError(f"No notebook for step {step}.", where=str(cell.path))
+            raise CalibkitError(f"No notebook for step {step}.", where=str(cell.path),
+                                fix="use a step that has a notebook: calibkit.cell.STEPS.")
         t0 = time.perf_counter()
         echo(f"  {step} ...", end="", flush=True) if echo is print else echo(f"  {step} ...")
         out = out_dir / f"{step}.ipynb"
@@ -101,7 +102,9 @@ def run_cell(cell: Cell | str | os.PathLike, steps: Iterable[str] | None = None,
         except CalibkitError as e:
             if echo is print:
                 print(" failed")
-            raise CalibkitError(f"Step {step} did not complete. {e}", where=str(out)) from e
+            raise CalibkitError(f"Step {step} did not complete. {e.what}",
+                                where="; ".join(w for w in (e.where, str(out)) if w),
+                                fix=e.fix or f"open {out} to see the failing cell.") from e
         timings[step] = time.perf_counter() - t0
         executed.append(out)
         if echo is print:

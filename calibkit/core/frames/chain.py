@@ -37,7 +37,8 @@ class FrameChain:
     def __init__(self, links):
         self.links = list(links)
         if not self.links:
-            raise CalibkitError("A frame chain needs at least one link.", where="FrameChain")
+            raise CalibkitError("A frame chain needs at least one link.", where="FrameChain",
+                                fix="build the chain from at least one FrameEstimate.")
         prev = None
         for L in self.links:
             parts = _parse_name(L.name)

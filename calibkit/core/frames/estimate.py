@@ -111,7 +111,8 @@ class FrameEstimate:
         self.cov = np.array(self.cov, dtype=float)
         if self.T.shape != (4, 4) or self.cov.shape != (6, 6):
             raise CalibkitError(f"FrameEstimate {self.name!r}: T must be 4x4 and cov 6x6, got "
-                                f"{self.T.shape} and {self.cov.shape}.", where="FrameEstimate")
+                                f"{self.T.shape} and {self.cov.shape}.", where="FrameEstimate",
+                                fix="give T as a 4x4 transform and cov as its 6x6 covariance.")
 
     # -- numbers
     @property

@@ -27,7 +27,9 @@ def _check_data(model, ms):
                         fix="Clean the set first (calibkit.core.cleaning.clean) — it lists and "
                         "excludes such poses with a reason.")
     if ms.n_poses < 3:
-        raise DataError(f"Only {ms.n_poses} poses; identification needs many more.", where=where)
+        raise DataError(f"Only {ms.n_poses} poses; identification needs many more.", where=where,
+                        fix=("measure more poses (calibkit plans them in notebook 03; 5 per "
+                             "parameter or more)."))
     p = ms.points[:, 0]
     spread = np.ptp(p, axis=0).max()
     if spread > 100:

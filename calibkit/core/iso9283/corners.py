@@ -58,7 +58,8 @@ def corner_deviations_cr_co(attained_path, corner, incoming, outgoing) -> dict:
     A = A[np.isfinite(A).all(axis=1)]
     if len(A) < 2:
         raise DataError("The attained corner path needs at least 2 points.",
-                        where="corner_deviations_cr_co")
+                        where="corner_deviations_cr_co",
+                        fix="log the attained path through the corner at a higher rate.")
     c = np.asarray(corner, float).reshape(3)
     u_in = np.asarray(incoming, float).reshape(3)
     u_out = np.asarray(outgoing, float).reshape(3)
@@ -66,7 +67,8 @@ def corner_deviations_cr_co(attained_path, corner, incoming, outgoing) -> dict:
     n = u_in - (u_in @ u_out) * u_out
     if np.linalg.norm(n) < 1e-9:
         raise DataError("The incoming and outgoing directions are parallel: there is no corner.",
-                        where="corner_deviations_cr_co")
+                        where="corner_deviations_cr_co",
+                        fix="check the corner's command points: the path must turn at the corner.")
     n /= np.linalg.norm(n)
     cr, k = _point_polyline_distance(c, A)
     after = A[k + 1:]

@@ -83,7 +83,8 @@ def normal_plane_intersections(attained_path, points, tangents, closed: bool = F
 def _plane_points(attained_paths, commanded, closed, max_distance):
     C = np.asarray(commanded, float).reshape(-1, 3)
     if len(C) < 2:
-        raise DataError("The command path needs at least 2 points.", where="path characteristics")
+        raise DataError("The command path needs at least 2 points.", where="path characteristics",
+                        fix="give the command path as 2 or more points.")
     U = _tangents(C, closed)
     X = np.array([normal_plane_intersections(a, C, U, closed, max_distance)
                   for a in attained_paths])  # (n, M, 3)

@@ -49,11 +49,13 @@ def path_velocity_characteristics(speeds_by_cycle, v_command: float) -> dict:
     """
     if not v_command > 0:
         raise DataError(f"The command speed must be positive, got {v_command!r} m/s.",
-                        where="path_velocity_characteristics")
+                        where="path_velocity_characteristics",
+                        fix="give the programmed path speed in m/s (> 0).")
     cycles = [np.asarray(v, float).reshape(-1) for v in speeds_by_cycle]
     cycles = [v[np.isfinite(v)] for v in cycles]
     if not cycles or any(len(v) == 0 for v in cycles):
-        raise DataError("Each cycle needs speed samples.", where="path_velocity_characteristics")
+        raise DataError("Each cycle needs speed samples.", where="path_velocity_characteristics",
+                        fix="log the speed along the path for every cycle.")
     means = np.array([v.mean() for v in cycles])
     vbar = float(means.mean())
     rv = float(3 * means.std(ddof=1) / v_command * 100) if len(means) > 1 else None

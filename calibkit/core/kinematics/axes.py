@@ -32,7 +32,9 @@ def _assign_hayati(joints: list[Joint], hayati, auto: list[bool], where: str) ->
                          where=where, fix=f"Use names from {names}.")
     if flags and flags[0]:
         raise ModelError("The first joint cannot use Hayati's β (it has no previous axis; the "
-                         "base frame already covers it).", where=where)
+                         "base frame already covers it).", where=where,
+                         fix=("remove 'hayati' from the first joint of the model (the base frame "
+                              "covers it)."))
     for j, f in zip(joints, flags):
         j.hayati = f
 

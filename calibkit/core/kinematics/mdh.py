@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from calibkit.core import se3
-from calibkit.core.errors import ModelError
+from calibkit.core.errors import ModelError, yaml_problem
 from calibkit.core.kinematics.axes import _assign_hayati, _auto_hayati_from_rows, mdh_from_axes
 from calibkit.core.kinematics.model import Joint, KinematicModel, LinkInertial
 
@@ -20,9 +20,14 @@ def _load_yaml(path: Path, hayati, parallel_tol) -> KinematicModel:
 
     try:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
-        raise ModelError(f"Cannot read the MDH table: {e}".rstrip(), where=str(path),
-                         fix="Check the file is YAML in the format shown in the README.") from None
+    except OSError as e:
+        raise ModelError(f"Cannot read the MDH table: {e.strerror}.", where=str(path),
+                         fix="Check the path and that the file is readable.") from None
+    except (UnicodeDecodeError, yaml.YAMLError) as e:
+        what, at = yaml_problem(e, path)
+        raise ModelError(f"The MDH table is not valid YAML: {what}.", where=at,
+                         fix="Correct the file at that line (format: README.md, 'MDH table file "
+                         "format').") from None
     if not isinstance(doc, dict):
         raise ModelError("The MDH table is not a YAML mapping.", where=str(path),
                          fix="Start the file with 'name:' and 'joints:' keys (see README).")
@@ -41,11 +46,13 @@ def _load_yaml(path: Path, hayati, parallel_tol) -> KinematicModel:
                              fix="Write each joint as {name: ..., alpha: ..., a: ..., d: ..., theta: ...}.")
         jname = str(row.get("name", f"j{k + 1}"))
         if jname in seen:
-            raise ModelError(f"Joint name {jname!r} is used twice.", where=where)
+            raise ModelError(f"Joint name {jname!r} is used twice.", where=where,
+                             fix="give every joint a different name.")
         seen.add(jname)
         jtype = str(row.get("type", "revolute"))
         if jtype not in ("revolute", "prismatic"):
-            raise ModelError(f"Joint type {jtype!r} is not 'revolute' or 'prismatic'.", where=where)
+            raise ModelError(f"Joint type {jtype!r} is not 'revolute' or 'prismatic'.", where=where,
+                             fix="set the joint's type to revolute or prismatic.")
         vals = {}
         for key in ("alpha", "a", "d", "theta"):
             if key not in row:
@@ -67,7 +74,8 @@ def _load_yaml(path: Path, hayati, parallel_tol) -> KinematicModel:
         upper = vals.get("upper", math.pi if jtype == "revolute" else 1.0)
         if lower >= upper:
             raise ModelError(f"Joint {jname!r}: lower limit {lower} is not below upper {upper}.",
-                             where=where)
+                             where=where,
+                             fix="correct the joint's limits (lower < upper, rad or m).")
         if jtype == "revolute" and max(abs(lower), abs(upper)) > 4 * math.pi:
             raise ModelError(f"Joint {jname!r}: limits {lower}, {upper} look like degrees.",
                              where=where, fix="Write joint limits in radians.")
@@ -91,14 +99,17 @@ def _load_frames_yaml(doc, path, hayati, parallel_tol) -> KinematicModel:
     """A chain given as fixed joint-frame transforms at zero, each joint rotating about its z."""
     frames = doc["frames"]
     if not isinstance(frames, list) or not frames:
-        raise ModelError("'frames' is not a non-empty list.", where=str(path))
+        raise ModelError("'frames' is not a non-empty list.", where=str(path),
+                         fix=("list the frames (base, tool) as a non-empty list in the MDH file "
+                              "(README.md, 'MDH table file format')."))
     T = np.eye(4)
     names, points, dirs, lims = [], [], [], []
     tool = None
     for k, fr in enumerate(frames):
         where = f"{path}, frames[{k}]"
         if not isinstance(fr, dict) or "R0" not in fr or "p" not in fr:
-            raise ModelError("A frame entry needs 'R0' (3x3) and 'p' (3).", where=where)
+            raise ModelError("A frame entry needs 'R0' (3x3) and 'p' (3).", where=where,
+                             fix="give the frame entry 'R0' (3x3 rotation) and 'p' (3 values, m).")
         R = _matrix(fr["R0"], (3, 3), f"{where}.R0")
         if not se3.is_rotation(R, 1e-6):
             raise ModelError(f"R0 is not a rotation matrix (det = {np.linalg.det(R):.3f}).",
@@ -127,7 +138,8 @@ def _number(v, where) -> float:
     try:
         x = float(v)
     except (TypeError, ValueError):
-        raise ModelError(f"{v!r} is not a number.", where=where) from None
+        raise ModelError(f"{v!r} is not a number.", where=where,
+                         fix="replace the value with a number (SI units: m, rad).") from None
     if not math.isfinite(x):
         raise ModelError(f"Value {v!r} is not finite.", where=where, fix="Give a finite number.")
     return x
@@ -137,11 +149,14 @@ def _matrix(v, shape, where) -> np.ndarray:
     try:
         m = np.array(v, dtype=float)
     except (TypeError, ValueError):
-        raise ModelError(f"Expected a numeric array of shape {shape}.", where=where) from None
+        raise ModelError(f"Expected a numeric array of shape {shape}.", where=where,
+                         fix="give a list of numbers of the shape named.") from None
     if m.shape != shape:
-        raise ModelError(f"Expected shape {shape}, got {m.shape}.", where=where)
+        raise ModelError(f"Expected shape {shape}, got {m.shape}.", where=where,
+                         fix="correct the value in the MDH file to the shape named.")
     if not np.all(np.isfinite(m)):
-        raise ModelError("Array has NaN or infinite values.", where=where)
+        raise ModelError("Array has NaN or infinite values.", where=where,
+                         fix="replace the NaN or infinite value in the MDH file with a number.")
     return m
 
 
@@ -149,7 +164,8 @@ def _frame_entry(entry, where) -> np.ndarray:
     if entry is None:
         return np.eye(4)
     if not isinstance(entry, dict):
-        raise ModelError("Frame entry must be {xyz: [x, y, z], rpy: [r, p, y]}.", where=where)
+        raise ModelError("Frame entry must be {xyz: [x, y, z], rpy: [r, p, y]}.", where=where,
+                         fix="write the frame as {xyz: [x, y, z], rpy: [r, p, y]} (m, rad).")
     xyz = _matrix(entry.get("xyz", [0, 0, 0]), (3,), f"{where}.xyz")
     if np.any(np.abs(xyz) > 50):
         raise ModelError(f"xyz {xyz.tolist()} is implausibly far; it looks like millimetres.",
@@ -172,7 +188,8 @@ def _frame_entry(entry, where) -> np.ndarray:
 def _inertial(row, where) -> LinkInertial:
     mass = _number(row["mass"], f"{where}.mass")
     if mass < 0:
-        raise ModelError(f"Negative link mass {mass}.", where=where)
+        raise ModelError(f"Negative link mass {mass}.", where=where,
+                         fix="give the link mass in kg (>= 0).")
     com = _matrix(row.get("com", [0, 0, 0]), (3,), f"{where}.com")
     inertia = row.get("inertia", np.zeros((3, 3)))
     inertia = np.array(inertia, dtype=float) if not isinstance(inertia, np.ndarray) else inertia

@@ -159,7 +159,9 @@ class KinematicModel(_Export):
                 where=f"model {self.name}", fix="Pass a vector ordered like model.param_names.")
         if not np.all(np.isfinite(params)):
             bad = [self.param_names[k] for k in np.flatnonzero(~np.isfinite(params))]
-            raise ModelError(f"Parameters are not finite: {bad}.", where=f"model {self.name}")
+            raise ModelError(f"Parameters are not finite: {bad}.", where=f"model {self.name}",
+                             fix=("pass finite parameter values (m, rad); a NaN usually comes from "
+                                  "a failed fit upstream."))
         full = self._full_nominal.copy()
         full[self._active_index] = params
         return full

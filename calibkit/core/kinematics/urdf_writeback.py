@@ -103,7 +103,9 @@ def write_back_urdf_string(model, params=None, target2tool=None) -> str:
     for k, (name, jid) in enumerate(zip(chain.joint_names, chain.joint_ids)):
         el = joints.get(name)
         if el is None:
-            raise ModelError(f"Joint {name!r} is not a <joint> of the URDF.", where=str(src))
+            raise ModelError(f"Joint {name!r} is not a <joint> of the URDF.", where=str(src),
+                             fix=("write back into the URDF the model was loaded from (same joint "
+                                  "names)."))
         parent = el.find("parent").get("link")
         origin = np.linalg.inv(calibrated_pose(parent)) @ U_cal[jid]
         _set_origin(el, origin)

@@ -45,7 +45,8 @@ class HandEyeSession:
         self.q = np.asarray(self.q, dtype=float)
         if self.q.ndim != 2 or self.q.shape[1] != len(self.joint_names):
             raise DataError(f"Joint readings have shape {self.q.shape} for "
-                            f"{len(self.joint_names)} joints.", where=self.source or "session")
+                            f"{len(self.joint_names)} joints.", where=self.source or "session",
+                            fix="give one joint column per joint name in the session.")
         if len(self.images) != len(self.q):
             raise DataError(f"{len(self.q)} robot poses but {len(self.images)} images.",
                             where=self.source or "hand-eye session",
@@ -133,7 +134,8 @@ def store_session(cell, session: HandEyeSession, prefix: str = "07_handeye") -> 
             continue
         ok, buf = cv2.imencode(".png", img)
         if not ok:
-            raise DataError("An image could not be encoded as PNG.", where="store_session")
+            raise DataError("An image could not be encoded as PNG.", where="store_session",
+                            fix="give images as 8- or 16-bit grey or colour arrays.")
         names.append(store_input(cell, prefix, "images", buf.tobytes(), name,
                                  source=session.source or "session"))
     return names

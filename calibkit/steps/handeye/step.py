@@ -315,7 +315,9 @@ def calibrate_handeye(flange2base, target2cam=None, setup: str = "eye_in_hand",
     if target2cam is None:
         if detections is None or intrinsics is None:
             raise DataError("Give target2cam, or detections and intrinsics.",
-                            where="calibrate_handeye")
+                            where="calibrate_handeye",
+                            fix=("pass target2cam= (board poses) or detections= together with "
+                                 "intrinsics=."))
         bp = _board_poses(detections, intrinsics)
         target2cam = bp.target2cam
     F, C, valid, notes = check_inputs(flange2base, target2cam)

@@ -124,7 +124,9 @@ def mastering_from_marks(model, marks: pd.DataFrame, q_config=None, tol_deg: flo
             r, ref = float(r), float(ref)
         except (TypeError, ValueError):
             raise DataError(f"Reading {r!r} / reference {ref!r} is not a number.",
-                            where=f"{where}, row {row} (joint {j})") from None
+                            where=f"{where}, row {row} (joint {j})",
+                            fix=("write the reading and the reference as numbers in the file's "
+                                 "unit.")) from None
         if not (np.isfinite(r) and np.isfinite(ref)):
             raise DataError("Reading or reference is NaN or infinite.",
                             where=f"{where}, row {row} (joint {j})",

@@ -215,7 +215,8 @@ def identify_payload(model, loaded, unloaded=None, method: str = "auto", *,
                         fix="Record the trajectory without the payload too, or use 'known'.")
     if unresolvable not in ("raise", "warn"):
         raise DataError(f"unresolvable must be 'raise' or 'warn', not {unresolvable!r}.",
-                        where="identify_payload")
+                        where="identify_payload",
+                        fix="pass unresolvable='raise' or unresolvable='warn'.")
     dyn = RobotDynamics(model, gravity)
     if method == "known" and not dyn.has_inertials:
         dyn.robot_torques(np.zeros((1, dyn.n)))  # raises the explanatory ModelError

@@ -251,7 +251,8 @@ def plan_test_cube(model, instrument2base=None, target2tool=(0.0, 0.0, 0.0), wor
         ws = np.asarray(workspace, float)
         if ws.shape != (2, 3):
             raise CalibkitError(f"workspace has shape {ws.shape}; expected (2, 3): lower and "
-                                "upper corner, m.", where="plan_test_cube")
+                                "upper corner, m.", where="plan_test_cube",
+                                fix="give workspace as [[x, y, z] lower, [x, y, z] upper] in m.")
         lo, hi = ws
     mid = (lo + hi) / 2
     facing = rotation is None and inst is not None
@@ -298,5 +299,6 @@ def _plan(cube, reach, lo, hi) -> CubePlan:
     poses = cube.poses()
     q, ok = reach.ik(poses)
     if not ok.all():  # pragma: no cover - the search checked these poses
-        raise CalibkitError("The planned cube's poses are not reachable.", where="plan_test_cube")
+        raise CalibkitError("The planned cube's poses are not reachable.", where="plan_test_cube",
+                            fix="choose a smaller cube or move its centre into the robot's reach.")
     return CubePlan(cube, poses, q, reach, np.array([lo, hi]))

@@ -114,7 +114,8 @@ class ValidationRun:
         """The summary of a validation on a real series of ISO cubes alone (no P1..P5 test):
         AP per cube (largest of its poses), mean over the cubes; RP at the visited centres."""
         if not self.real_data:
-            raise CalibkitError("No pose test and no real-data cubes.", where="ValidationRun")
+            raise CalibkitError("No pose test and no real-data cubes.", where="ValidationRun",
+                                fix="give a pose test or the real-data cubes.")
         cubes, cent = self.real_data["cubes"], self.real_data["centres"]
         after = "AP_max_mm_after" in cubes.columns
         ap_b = float(cubes["AP_max_mm"].mean())

@@ -233,7 +233,10 @@ def analyse_drift(df: pd.DataFrame, drift_tol_mm: float = 0.025,
             linear = fit_linear_temperature(Ts, ys)
             if not np.any(np.abs(linear.slopes) > 3 * linear.slopes_std):
                 raise DataError("no displacement follows the temperature (every slope is "
-                                "within 3σ of zero)", where=source)
+                                "within 3σ of zero)", where=source,
+                                fix=("log the temperature where the robot warms (or leave "
+                                     "the column out): the drift is then fitted in time "
+                                     "alone."))
             cands.append(("linear_temperature", 2 * S, linear.rss))
             tt = d.groupby("t")["temperature_c"].mean()
             tfit = fit_first_order(tt.index.to_numpy(float), tt.to_numpy(float))

@@ -119,7 +119,8 @@ def fit_first_order(t, y, sigma=None, tau0: float | None = None) -> FirstOrderFi
         raise DataError(f"A first-order fit needs {MIN_SAMPLES}+ samples (got {len(t)}).",
                         where="fit_first_order", fix="record a longer series.")
     if not (np.isfinite(t).all() and np.isfinite(y).all()):
-        raise DataError("Series contains NaN or inf.", where="fit_first_order")
+        raise DataError("Series contains NaN or inf.", where="fit_first_order",
+                        fix="remove the NaN or infinite samples before fitting.")
     w = np.ones_like(t) if sigma is None else 1.0 / np.broadcast_to(np.asarray(sigma, float),
                                                                      t.shape)
     t0 = float(t[0])
@@ -268,7 +269,9 @@ def fit_linear_temperature(Ts, ys) -> LinearTemperatureFit:
                             fix="log the temperature at every sample, or drop the model.")
         if np.ptp(T) <= 0:
             raise DataError("The temperature never changes: no linear-in-temperature model.",
-                            where="fit_linear_temperature")
+                            where="fit_linear_temperature",
+                            fix=("log a temperature that changes during the warm-up, or leave it "
+                                 "out."))
         A = np.column_stack([np.ones_like(T), T - T0])
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
         r = A @ coef - y

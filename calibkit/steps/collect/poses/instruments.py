@@ -28,7 +28,8 @@ def _unit(v, where: str) -> np.ndarray:
     v = np.asarray(v, float).reshape(3)
     n = np.linalg.norm(v)
     if not np.isfinite(n) or n == 0:
-        raise CalibkitError(f"{where} must be a non-zero finite 3-vector, got {v}.", where=where)
+        raise CalibkitError(f"{where} must be a non-zero finite 3-vector, got {v}.", where=where,
+                            fix="give a non-zero finite 3-vector (m or a direction).")
     return v / n
 
 
@@ -74,7 +75,8 @@ class TrackerSetup:
         self.position = np.asarray(self.position, float).reshape(3)
         if not np.all(np.isfinite(self.position)):
             raise CalibkitError("Tracker position must be finite (m, base frame).",
-                                where="TrackerSetup.position")
+                                where="TrackerSetup.position",
+                                fix="give the tracker position in m in the robot base frame.")
         if np.linalg.norm(self.position) > 100:
             raise CalibkitError(f"Tracker position {self.position} is over 100 units from the "
                                 "base: it looks like millimetres where metres are expected.",

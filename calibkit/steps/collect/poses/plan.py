@@ -215,7 +215,8 @@ def plan_poses(model: KinematicModel, instrument, level: str = "full", n_poses: 
                             f"{margin}: pre-positions could fall outside the limits.",
                             where="plan_poses", fix="Use margin >= approach_offset.")
     if n_poses is None and target_rms_mm is None:
-        raise CalibkitError("Give n_poses or target_rms_mm.", where="plan_poses")
+        raise CalibkitError("Give n_poses or target_rms_mm.", where="plan_poses",
+                            fix="pass n_poses=N or target_rms_mm=E (calibkit then picks N).")
     if collision is None:
         collision = CollisionModel(model, instrument.target_offset)
     if candidates is None:

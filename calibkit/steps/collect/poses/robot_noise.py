@@ -52,7 +52,8 @@ def _repeat_arrays(points, stated_std):
     p = np.asarray(points, float)
     if p.ndim != 3 or p.shape[2] != 3:
         raise DataError(f"Repeated measurements must be (poses, repeats, 3), got {p.shape}.",
-                        where="repeatability test")
+                        where="repeatability test",
+                        fix="give the points as (poses, repeats, 3) in m.")
     ok = np.all(np.isfinite(p), axis=2)
     if np.sum(np.maximum(ok.sum(axis=1) - 1, 0)) < 2:
         raise DataError("Need at least two repeated measurements of a pose.",
@@ -128,7 +129,8 @@ def joint_repeatability_std(model: KinematicModel, q, points, stated_std=None,
     q = np.asarray(q, float)
     if q.shape[:2] != p.shape[:2] or q.shape[2] != model.n_joints:
         raise DataError(f"Joint readings of shape {q.shape} do not match the points "
-                        f"{p.shape[:2]} × {model.n_joints} joints.", where="repeatability test")
+                        f"{p.shape[:2]} × {model.n_joints} joints.", where="repeatability test",
+                        fix="give one joint reading (rad) per repeated pose.")
     t = np.asarray(target_offset, float).reshape(3)
     num = den = 0.0
     for k in range(len(p)):
