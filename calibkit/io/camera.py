@@ -200,6 +200,15 @@ def read_intrinsics(path):
     if not np.all(np.isfinite(D)):
         raise DataError("Distortion coefficients are not finite.", where=where,
                         fix="check dist_coeffs.")
+    try:
+        w, h = float(w), float(h)
+    except (TypeError, ValueError):
+        raise DataError(f"The image size {w!r} x {h!r} is not a number of pixels.", where=where,
+                        fix="give image_width and image_height as whole numbers (px).") from None
+    if not (np.isfinite([w, h]).all() and w == int(w) and h == int(h) and 0 < w < 1e6
+            and 0 < h < 1e6):
+        raise DataError(f"The image size {w:g} x {h:g} px is not a camera's.", where=where,
+                        fix="give image_width and image_height as whole numbers (px).")
     return CameraIntrinsics(int(w), int(h), K, D)
 
 

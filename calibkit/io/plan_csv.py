@@ -66,6 +66,10 @@ def read_plan_csv(path) -> dict:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise DataError("The plan is not UTF-8 text.", where=str(path),
+                        fix="import the plan.csv calibkit wrote (steps/03_collect/plan.csv) as "
+                            "it is.") from None
     except OSError as e:
         raise DataError(f"Cannot read the plan: {e.strerror}.", where=str(path),
                         fix="check the path and that the file is readable.") from None
@@ -82,6 +86,9 @@ def read_plan_csv(path) -> dict:
             meta[k.strip()] = v.strip()
         elif ln.strip():
             body.append(ln)
+    if not body:
+        raise DataError("The plan has no table (only its comment lines).", where=str(path),
+                        fix="write the plan again with notebook 03 (steps/03_collect/plan.csv).")
     header = body[0].split(",")
     if header[:2] != ["pose", "role"]:
         raise DataError("Plan table must start with columns pose,role.", where=f"{path}, line "
@@ -102,6 +109,13 @@ def read_plan_csv(path) -> dict:
             raise DataError("Non-numeric joint value.", where=f"{path}, pose row {k}",
                             fix=("write joint values as numbers in rad / m (write the plan again "
                                  "with notebook 03).")) from None
+        if not np.all(np.isfinite(q[-1])):
+            raise DataError("A joint target is not finite (NaN or inf).",
+                            where=f"{path}, pose row {k}",
+                            fix="write the plan again with notebook 03 (do not edit it by hand).")
         roles.append(cells[1])
+    if not q:
+        raise DataError("The plan has a header but no poses.", where=str(path),
+                        fix="write the plan again with notebook 03 (steps/03_collect/plan.csv).")
     return {"q": np.array(q).reshape(-1, len(header) - 2), "joint_names": header[2:],
             "role": roles, "meta": meta}

@@ -45,10 +45,18 @@ def _text(path: Path, limit: int | None = None) -> str:
         return f.read() if limit is None else f.read(limit)
 
 
+def _head(path) -> list[str]:
+    """The first line (in a list; empty when the file is unreadable or not UTF-8 text)."""
+    try:
+        return _text(Path(path), 16384).splitlines()[:1]
+    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile):
+        return []
+
+
 def sniff_rtde(path) -> bool:
     """True when the file's first line is an RTDE recorder header (``timestamp`` and
     ``actual_q_0`` among its names)."""
-    head = _text(Path(path), 16384).splitlines()[:1]
+    head = _head(path)
     names = head[0].replace(",", " ").split() if head else []
     return "timestamp" in names and "actual_q_0" in names
 
@@ -56,7 +64,7 @@ def sniff_rtde(path) -> bool:
 def looks_rtde(path) -> bool:
     """True when the header names look like RTDE fields (``timestamp`` and some ``actual_*`` or
     ``target_*``): the reader then says what is missing instead of another format's reader."""
-    head = _text(Path(path), 16384).splitlines()[:1]
+    head = _head(path)
     names = head[0].replace(",", " ").split() if head else []
     return "timestamp" in names and any(n.startswith(("actual_", "target_")) for n in names)
 
@@ -101,6 +109,9 @@ def read_rtde_csv(path) -> pd.DataFrame:
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as e:
         raise DataError(f"The RTDE recording is malformed ({e}).", where=where,
                         fix="Check that every row has one value per header name.") from None
+    if len(df) < 3:
+        raise DataError(f"The RTDE recording has only {len(df)} rows.", where=where,
+                        fix="Record the whole run.")
     for c in df.columns:
         if not pd.api.types.is_numeric_dtype(df[c]):
             bad = pd.to_numeric(df[c], errors="coerce").isna() & df[c].notna()
@@ -108,9 +119,6 @@ def read_rtde_csv(path) -> pd.DataFrame:
             raise DataError(f"Column {c!r} holds text {df[c].iloc[r]!r}, not a number.",
                             where=f"{where}, data row {r + 1}, column {c}",
                             fix="Remove the row or re-record.")
-    if len(df) < 3:
-        raise DataError(f"The RTDE recording has only {len(df)} rows.", where=where,
-                        fix="Record the whole run.")
     nan = df.isna().any(axis=1).to_numpy()
     if nan.any():
         r = int(np.flatnonzero(nan)[0])

@@ -120,7 +120,11 @@ def parse_times(values, where: str = "Timestamp") -> Times:
                 return unusable(f"a single value {v[0]:g} in {n} rows")
             big = v[0] > 9e8  # epoch seconds (after 1998)
             if big:
-                start = pd.Timestamp(v[0], unit="s")
+                try:
+                    start = pd.Timestamp(v[0], unit="s")
+                except (OverflowError, ValueError, pd.errors.OutOfBoundsDatetime):
+                    return unusable(f"{v[0]:g} s is neither a time since start nor an epoch "
+                                    "time")
             return Times(t, start, kind, f"{where}: {'epoch ' if big else ''}seconds")
         stamps = pd.to_datetime(txt, format="ISO8601", errors="coerce")
         if stamps.isna().any():
