@@ -722,6 +722,8 @@ class Cell:
         if not path.exists():
             raise CellError(f"Step {step} has not been run.", where=str(path),
                             fix=f"run {notebook_for(step)}.")
+        # first the seal: a hand-edited result.json, arrays file or export is named as such
+        seal.check(path.parent, step)
         blob = path.read_bytes()
         try:
             rec = json.loads(blob)
@@ -752,7 +754,6 @@ class Cell:
             if sha256_file(arrays_file) != arr.get("sha256"):
                 raise CellError("The arrays file does not match the sha256 in result.json "
                                 "(modified or corrupted).", where=str(arrays_file), fix=fix)
-        seal.check(path.parent, step)  # result.json, arrays and exports as the step wrote them
         return Result(step, rec["summary"], rec["data"], rec["provenance"], path,
                       sha256_bytes(blob), arrays_file)
 

@@ -360,7 +360,15 @@ def read_sweep_plan(path) -> pd.DataFrame:
                         fix="write it with calibkit.steps.master.write_plan.")
     table.require(["sweep", "point"], "a sweep plan")
     joints = [c for c in table.df.columns if c not in ("sweep", "point")]
-    Q = table.columns(joints) * (math.pi / 180.0)
+    Q = table.columns(joints)
+    for j, name in enumerate(joints):
+        if not np.isfinite(Q[:, j]).all():
+            r = int(np.flatnonzero(~np.isfinite(Q[:, j]))[0])
+            raise DataError(f"Joint {name}'s target is empty or NaN.",
+                            where=f"{table.path}, {table.row_text(r)}",
+                            fix="write the plan again with calibkit.steps.master.write_plan.")
+        U.check_angles(Q[:, j], "deg", name, str(table.path))
+    Q = Q * (math.pi / 180.0)
     out = pd.DataFrame(Q, columns=joints)
     out.insert(0, "index", table.column("point").astype(int))
     out.insert(0, "sweep", table.df["sweep"].astype(str).to_numpy())

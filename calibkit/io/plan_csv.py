@@ -109,8 +109,8 @@ def read_plan_csv(path) -> dict:
             raise DataError("Non-numeric joint value.", where=f"{path}, pose row {k}",
                             fix=("write joint values as numbers in rad / m (write the plan again "
                                  "with notebook 03).")) from None
-        if not np.all(np.isfinite(q[-1])):
-            raise DataError("A joint target is not finite (NaN or inf).",
+        if not np.all(np.isfinite(q[-1])) or np.max(np.abs(q[-1]), initial=0.0) > 100.0:
+            raise DataError("A joint target is not finite, or beyond 100 (rad or m).",
                             where=f"{path}, pose row {k}",
                             fix="write the plan again with notebook 03 (do not edit it by hand).")
         roles.append(cells[1])

@@ -191,6 +191,14 @@ def check_angles(values, unit: str, column: str, where: str, warnings: list | No
             f"Column {column!r} is declared in rad but reaches {rad.max():.4g} "
             f"(> 2π·1.1 = {MAX_JOINT_ANGLE_RAD:.2f}): it looks like degrees.",
             where=f"{where}, column {column!r}", fix="declare units: deg (angle).")
+    if rad.max() > MAX_JOINT_ANGLE_RAD:
+        raw = np.abs(np.asarray(values, dtype=float).ravel()) * angle_factor(unit, where)
+        bad = np.flatnonzero(np.isfinite(raw) & (raw > MAX_JOINT_ANGLE_RAD))
+        raise DataError(
+            f"Column {column!r} reaches {rad.max() / angle_factor(unit, where):.4g} {unit} "
+            f"({rad.max():.4g} rad > 2π·1.1): not a joint angle.",
+            where=f"{where}, column {column!r}, rows {_rows_text(bad, pose_ids)}",
+            fix="correct those rows (a typo, or another column's values?).")
     if warnings is None:
         return
     if unit == "rad" and rad.max() > 2 * math.pi:
