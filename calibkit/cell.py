@@ -690,6 +690,7 @@ class Cell:
                   "provenance": {"calibkit_version": _version(), "created": _now(),
                                  "inputs": {n: self.raw_sha256(n) for n in inputs},
                                  "upstream": up_sha, "model": self.model_sha256(),
+                                 "programmes": seal.programmes(self.step_dir(step), exports or {}),
                                  "parameters": to_jsonable(dict(parameters or {}), "parameters")}}
         keep, files = None, {str(k): bytes(v) for k, v in (exports or {}).items()}
         if arrays:
@@ -792,6 +793,7 @@ class Cell:
             elif index[name]["sha256"] != sha:
                 reasons.append(f"raw file {name} changed since {step} ran")
         reasons += seal.input_problems(self, prov)  # edited in place since it was stored
+        reasons += seal.programme_problems(self.step_dir(step), prov)
         if seal.model_problem(self):
             reasons.append(seal.model_problem(self))
         elif prov.get("model") not in (None, self.model_sha256()):

@@ -165,6 +165,34 @@ def check(d: Path, step: str) -> None:
                             "step's outputs again (a hand-edited result is not a calibration).")
 
 
+#: Files in a step's folder recorded with its result: plans and robot programmes.
+PROGRAMME_SUFFIXES = (".csv", ".script")
+
+
+def programmes(d: Path, exports: Mapping = {}) -> dict[str, str]:
+    """sha256 of the plans and robot programmes in a step's folder (``*.csv``, ``*.script``:
+    what the robot ran for the result being written), recorded in the result's provenance so
+    that :func:`programme_problems` names one edited later (they are written before the
+    result, not with it). ``exports``: files committed with the result (sealed instead)."""
+    d = Path(d)
+    return {p.name: _sha(p) for p in sorted(d.glob("*"))
+            if p.suffix in PROGRAMME_SUFFIXES and p.is_file() and not p.name.startswith(".")
+            and p.name not in exports}
+
+
+def programme_problems(d: Path, provenance: dict) -> list[str]:
+    """The recorded programmes of a result that are gone or differ from what the robot ran."""
+    d, out = Path(d), []
+    for name, sha in (provenance.get("programmes") or {}).items():
+        p = d / name
+        if not p.is_file():
+            out.append(f"steps/{d.name}/{name} (the programme of this result) is missing")
+        elif _sha(p) != sha:
+            out.append(f"steps/{d.name}/{name} was changed after the result was written (the "
+                       "result belongs to the programme as it was)")
+    return out
+
+
 def input_problems(cell, provenance: dict) -> list[str]:
     """Raw files of a result whose content no longer matches the sha256 recorded at import."""
     out = []
