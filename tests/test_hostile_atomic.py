@@ -33,7 +33,7 @@ c = cm.Cell.open(sys.argv[1])
 print("ready", flush=True)
 for v in range(1, 10000):
     c.write_result(step, {"v": v}, arrays={"r": np.full(40, v), "q": np.full((5, 6), -v)},
-                   exports={n: f"{n} v={v}\\n".encode() for n in exports})
+                   exports={n: f"{n} v={v}\\n".encode() for n in exports}, upstream={})
 """
 
 
@@ -62,7 +62,7 @@ def test_kill9_during_each_steps_write(tmp_path, step):
         seen.add(v)
     assert seen, "never killed after a first commit"
     c.write_result(step, {"v": 0}, arrays={"r": np.zeros(2)},
-                   exports={n: b"x\n" for n in EXPORTS[step]})
+                   exports={n: b"x\n" for n in EXPORTS[step]}, upstream={})
     d = c.step_dir(step)
     assert [p.name for p in d.iterdir() if p.name.startswith(".")] == []
     assert len(list(d.glob("arrays.*.npz"))) == 1
