@@ -287,9 +287,7 @@ class Cell:
         path = Path(path)
         if (robot is None) == (model_file is None):
             raise CellError("Give exactly one of robot= (a built-in name) or model_file= "
-                            "(a URDF or MDH file).", where=str(path),
-                            fix=("pass robot='ur10e' (or another built-in name) or model_file=PATH, "
-                                 "not both."))
+                            "(a URDF or MDH file).", where=str(path), fix="pass one of them.")
         if path.exists():
             if not path.is_dir():
                 raise CellError("A file is in the way of the new cell folder.", where=str(path),
@@ -608,8 +606,7 @@ class Cell:
         if not self.has_result(step):
             who = f"Step {for_step} needs {step}" if for_step else f"Step {step} has not been run"
             raise CellError(f"{who}: run {notebook_for(step)} first.", where=f"cell {self.path}",
-                            fix=("run that notebook (or `calibkit run CELL --step STEP`) and accept "
-                                 "its result."))
+                            fix="run it (or `calibkit run CELL --step STEP`) and accept it.")
         return self.read_result(step)
 
     def upstream(self, step: str) -> dict[str, Result]:
@@ -723,8 +720,6 @@ class Cell:
         if not path.exists():
             raise CellError(f"Step {step} has not been run.", where=str(path),
                             fix=f"run {notebook_for(step)}.")
-        # first the seal: a hand-edited result.json, arrays file or export is named as such
-        seal.check(path.parent, step)
         blob = path.read_bytes()
         try:
             rec = json.loads(blob)
@@ -753,8 +748,9 @@ class Cell:
                 raise CellError("The arrays file of this result is missing.",
                                 where=str(arrays_file), fix=fix)
             if sha256_file(arrays_file) != arr.get("sha256"):
-                raise CellError("The arrays file does not match the sha256 in result.json "
-                                "(modified or corrupted).", where=str(arrays_file), fix=fix)
+                raise CellError(f"The arrays file steps/{step}/{name} was changed: it does not "
+                                "match the sha256 in result.json.", where=str(arrays_file), fix=fix)
+        seal.check(path.parent, step)  # result.json, arrays and exports as the step wrote them
         return Result(step, rec["summary"], rec["data"], rec["provenance"], path,
                       sha256_bytes(blob), arrays_file)
 
@@ -769,9 +765,10 @@ class Cell:
         try:
             res = self.read_result(step)
         except CellError as e:
-            why = e.what.rstrip('.')
-            memo[step] = StepStatus(step, "stale", {}, why if why.startswith("Tampered") else
-                                    f"result unreadable ({why})")
+            bad, why = seal.changed(self.step_dir(step)), e.what.rstrip('.')  # edited: say which
+            why = why if why.startswith("Tampered") else f"result unreadable ({why})"
+            memo[step] = StepStatus(step, "stale", {}, f"Tampered: {'; '.join(bad)}; {why}"
+                                    if bad and not why.startswith("Tampered") else why)
             return memo[step]
         prov, reasons = res.provenance, []
         recorded = prov.get("upstream") or {}

@@ -154,6 +154,14 @@ def verify(d: Path, names=None) -> list[str]:
     return out
 
 
+def changed(d: Path) -> list[str]:
+    """:func:`verify`, or nothing when the seal itself is unreadable (its own error says so)."""
+    try:
+        return verify(d)
+    except CellError:
+        return []
+
+
 def check(d: Path, step: str) -> None:
     """:class:`CellError` naming the step's first output that differs from its seal."""
     bad = verify(d)
