@@ -173,6 +173,10 @@ def read_marks(path) -> pd.DataFrame:
         ref_f = U.angle_factor(ref_col.rsplit("_", 1)[1])
     else:
         ref_f = f
+    if np.abs(reference * ref_f).max() > U.MAX_JOINT_ANGLE_RAD:
+        r = int(np.argmax(np.abs(reference)))
+        raise DataError(f"The reference of joint {labels.iloc[r]} is beyond 2π·1.1: not an angle.",
+                        where=f"{where}, {table.row_text(r)}", fix="correct the reference.")
     t = _timestamps(table, "timestamp") if "timestamp" in df.columns else np.full(len(df), np.nan)
     out = pd.DataFrame({"joint": labels.to_numpy(str), "reading_rad": reading * f,
                         "reference_rad": reference * ref_f, "t": t})
