@@ -353,8 +353,8 @@ def read_drives(path, joint_names) -> dict:
                             where=f"{where}, data row {r + 1}",
                             fix=f"Use a joint name ({', '.join(joint_names)}) or 1 … "
                                 f"{len(joint_names)}.")
-        if not k > 0:
-            raise DataError(f"Torque constant {k} of joint {name} is not positive.",
+        if not 0 < k < 1e4:  # joint side: a few to a few hundred N·m/A
+            raise DataError(f"Torque constant {k:.6g} N·m/A of joint {name} is not a drive's.",
                             where=f"{where}, data row {r + 1}",
                             fix="give the joint's torque constant in N·m/A (> 0) in the file.")
         out[name] = float(k)
