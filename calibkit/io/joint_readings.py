@@ -227,6 +227,13 @@ def read_joint_readings(path, joint_names, joint_types=None, *, min_rows: int = 
     notes.extend(warn)
     text = {t: df[lower[t]].fillna("").astype(str).str.strip().tolist()
             for t in TEXT_COLUMNS if t in lower}
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    if len(first) < len(q):  # the same joint readings twice: a row pasted or recorded twice
+        j = int(np.flatnonzero(np.arange(len(q)) != first[inverse.ravel()])[0])
+        i = int(first[inverse.ravel()[j]])
+        raise DataError(f"Data rows {i + 1} and {j + 1} hold the same joint readings.",
+                        where=where, fix=f"remove the repeated row, or record {what} again at "
+                        "a new pose (a repeated reading adds no information).")
     lab = text.get("label") or text.get("touch")
     labels = lab if lab else [f"T{k + 1}" for k in range(len(q))]
     extra = {}
