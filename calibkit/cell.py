@@ -35,7 +35,7 @@ import yaml
 
 from calibkit import seal
 from calibkit.core.atomic import CellWriteError, atomic_write_bytes, sha256_file  # noqa: F401 (re-exported)
-from calibkit.core.errors import CellError
+from calibkit.core.errors import CellError, yaml_problem
 
 from calibkit.procedure import (DEFAULT_INSTRUMENTS, DEFAULT_TOLERANCES,  # noqa: F401 (re-exported)
                                 PREREQUISITES, STEP_TITLES, STEPS, TOOL_KEYS, Prerequisites,
@@ -117,7 +117,7 @@ class Cell:
         path = Path(path)
         if (robot is None) == (model_file is None):
             raise CellError("Give exactly one of robot= (a built-in name) or model_file= "
-                            "(a URDF or MDH file).", where=str(path))
+                            "(a URDF or MDH file).", where=str(path), fix="pass one of them.")
         if path.exists():
             if not path.is_dir():
                 raise CellError("A file is in the way of the new cell folder.", where=str(path),
@@ -197,10 +197,8 @@ class Cell:
         try:
             config = yaml.safe_load(yml.read_text(encoding="utf-8"))
         except (yaml.YAMLError, UnicodeDecodeError) as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f", line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            what = " ".join(str(getattr(e, "problem", None) or e).split())
-            raise CellError(f"cell.yaml is not valid YAML: {what}.", where=f"{yml}{at}",
+            what, at = yaml_problem(e, yml)
+            raise CellError(f"cell.yaml is not valid YAML: {what}.", where=at,
                             fix=by_hand) from None
         if not (isinstance(config, dict) and isinstance(config.get("robot"), dict)
                 and isinstance(config["robot"].get("source"), str)):
@@ -418,7 +416,8 @@ class Cell:
         """The result of ``step``; CellError naming the notebook to run if it has not run."""
         if not self.has_result(step):
             who = f"Step {for_step} needs {step}" if for_step else f"Step {step} has not been run"
-            raise CellError(f"{who}: run {notebook_for(step)} first.", where=f"cell {self.path}")
+            raise CellError(f"{who}: run {notebook_for(step)} first.", where=f"cell {self.path}",
+                            fix="run it (or `calibkit run CELL --step STEP`) and accept it.")
         return self.read_result(step)
 
     def upstream(self, step: str) -> dict[str, Result]:
@@ -499,6 +498,7 @@ class Cell:
                   "provenance": {"calibkit_version": _version(), "created": _now(),
                                  "inputs": {n: self.raw_sha256(n) for n in inputs},
                                  "upstream": up_sha, "model": self.model_sha256(),
+                                 "programmes": seal.programmes(self.step_dir(step), exports or {}),
                                  "parameters": to_jsonable(dict(parameters or {}), "parameters")}}
         keep, files = None, {str(k): bytes(v) for k, v in (exports or {}).items()}
         if arrays:
@@ -559,8 +559,8 @@ class Cell:
                 raise CellError("The arrays file of this result is missing.",
                                 where=str(arrays_file), fix=fix)
             if sha256_file(arrays_file) != arr.get("sha256"):
-                raise CellError("The arrays file does not match the sha256 in result.json "
-                                "(modified or corrupted).", where=str(arrays_file), fix=fix)
+                raise CellError(f"The arrays file steps/{step}/{name} was changed: it does not "
+                                "match the sha256 in result.json.", where=str(arrays_file), fix=fix)
         seal.check(path.parent, step)  # result.json, arrays and exports as the step wrote them
         return Result(step, rec["summary"], rec["data"], rec["provenance"], path,
                       sha256_bytes(blob), arrays_file)
@@ -576,9 +576,10 @@ class Cell:
         try:
             res = self.read_result(step)
         except CellError as e:
-            why = e.what.rstrip('.')
-            memo[step] = StepStatus(step, "stale", {}, why if why.startswith("Tampered") else
-                                    f"result unreadable ({why})")
+            bad, why = seal.changed(self.step_dir(step)), e.what.rstrip('.')  # edited: say which
+            why = why if why.startswith("Tampered") else f"result unreadable ({why})"
+            memo[step] = StepStatus(step, "stale", {}, f"Tampered: {'; '.join(bad)}; {why}"
+                                    if bad and not why.startswith("Tampered") else why)
             return memo[step]
         prov, reasons = res.provenance, []
         recorded = prov.get("upstream") or {}
@@ -600,6 +601,7 @@ class Cell:
             elif index[name]["sha256"] != sha:
                 reasons.append(f"raw file {name} changed since {step} ran")
         reasons += seal.input_problems(self, prov)  # edited in place since it was stored
+        reasons += seal.programme_problems(self.step_dir(step), prov)
         if seal.model_problem(self):
             reasons.append(seal.model_problem(self))
         elif prov.get("model") not in (None, self.model_sha256()):

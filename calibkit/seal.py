@@ -154,6 +154,14 @@ def verify(d: Path, names=None) -> list[str]:
     return out
 
 
+def changed(d: Path) -> list[str]:
+    """:func:`verify`, or nothing when the seal itself is unreadable (its own error says so)."""
+    try:
+        return verify(d)
+    except CellError:
+        return []
+
+
 def check(d: Path, step: str) -> None:
     """:class:`CellError` naming the step's first output that differs from its seal."""
     bad = verify(d)
@@ -163,6 +171,34 @@ def check(d: Path, step: str) -> None:
         raise CellError(f"Tampered: {'; '.join(bad)}.", where=str(d),
                         fix=f"restore the file, or re-run {notebook_for(step)} to write the "
                             "step's outputs again (a hand-edited result is not a calibration).")
+
+
+#: Files in a step's folder recorded with its result: plans and robot programmes.
+PROGRAMME_SUFFIXES = (".csv", ".script")
+
+
+def programmes(d: Path, exports: Mapping = {}) -> dict[str, str]:
+    """sha256 of the plans and robot programmes in a step's folder (``*.csv``, ``*.script``:
+    what the robot ran for the result being written), recorded in the result's provenance so
+    that :func:`programme_problems` names one edited later (they are written before the
+    result, not with it). ``exports``: files committed with the result (sealed instead)."""
+    d = Path(d)
+    return {p.name: _sha(p) for p in sorted(d.glob("*"))
+            if p.suffix in PROGRAMME_SUFFIXES and p.is_file() and not p.name.startswith(".")
+            and p.name not in exports}
+
+
+def programme_problems(d: Path, provenance: dict) -> list[str]:
+    """The recorded programmes of a result that are gone or differ from what the robot ran."""
+    d, out = Path(d), []
+    for name, sha in (provenance.get("programmes") or {}).items():
+        p = d / name
+        if not p.is_file():
+            out.append(f"steps/{d.name}/{name} (the programme of this result) is missing")
+        elif _sha(p) != sha:
+            out.append(f"steps/{d.name}/{name} was changed after the result was written (the "
+                       "result belongs to the programme as it was)")
+    return out
 
 
 def input_problems(cell, provenance: dict) -> list[str]:

@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibkit.core.errors import DataError
+from calibkit.core.errors import DataError, yaml_problem
 
 __all__ = ["IMAGE_SUFFIXES", "sniff_image", "read_image", "sniff_intrinsics", "read_intrinsics",
            "write_intrinsics"]
@@ -150,7 +150,8 @@ def read_intrinsics(path):
         try:
             doc = yaml.safe_load(text.replace("%YAML:1.0", "", 1))
         except yaml.YAMLError as e:
-            raise DataError(f"Not YAML / JSON: {str(e).splitlines()[0]}", where=where,
+            what, at = yaml_problem(e, where)
+            raise DataError(f"Not YAML / JSON: {what}.", where=at,
                             fix="write the calibration with cv::FileStorage or as JSON.") from None
         if not isinstance(doc, dict):
             raise DataError("The intrinsics file is not a mapping of keys.", where=where,
@@ -199,6 +200,15 @@ def read_intrinsics(path):
     if not np.all(np.isfinite(D)):
         raise DataError("Distortion coefficients are not finite.", where=where,
                         fix="check dist_coeffs.")
+    try:
+        w, h = float(w), float(h)
+    except (TypeError, ValueError):
+        raise DataError(f"The image size {w!r} x {h!r} is not a number of pixels.", where=where,
+                        fix="give image_width and image_height as whole numbers (px).") from None
+    if not (np.isfinite([w, h]).all() and w == int(w) and h == int(h) and 0 < w < 1e6
+            and 0 < h < 1e6):
+        raise DataError(f"The image size {w:g} x {h:g} px is not a camera's.", where=where,
+                        fix="give image_width and image_height as whole numbers (px).")
     return CameraIntrinsics(int(w), int(h), K, D)
 
 

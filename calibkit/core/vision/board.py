@@ -65,7 +65,8 @@ class CharucoBoardSpec:
         for name in ("square_length", "marker_length"):
             v = float(getattr(self, name))
             if not np.isfinite(v) or v <= 0:
-                raise DataError(f"{name} must be a positive length in m, got {v!r}.", where=where)
+                raise DataError(f"{name} must be a positive length in m, got {v!r}.", where=where,
+                                fix="give the length in metres (> 0).")
             if v > 1.0:
                 raise DataError(f"{name} = {v} m is larger than 1 m: millimetres given where "
                                 "metres are expected?", where=where,
