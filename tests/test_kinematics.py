@@ -199,7 +199,7 @@ BAD_MDH = {
                 "  - {name: j2, alpha: 90, a: 0, d: 0, theta: 0}\n", "looks like degrees"),
     "millimetres": ("joints:\n  - {name: j1, alpha: 0, a: 0, d: 290, theta: 0}\n", "millimetres"),
     "not yaml mapping": ("- just\n- a list\n", "not a YAML mapping"),
-    "broken yaml": ("joints: [ {name: j1, alpha: 0\n", "Cannot read"),
+    "broken yaml": ("joints: [ {name: j1, alpha: 0\n", "not valid YAML.*line 2"),
     "text number": ("joints:\n  - {name: j1, alpha: zero, a: 0, d: 0.1, theta: 0}\n", "not a number"),
 }
 

@@ -85,7 +85,8 @@ def _finite(v, where) -> float:
     except (TypeError, ValueError):
         x = float("nan")
     if not math.isfinite(x):
-        raise ModelError(f"Coupling value {v!r} is not a finite number.", where=where)
+        raise ModelError(f"Coupling value {v!r} is not a finite number.", where=where,
+                         fix="give each coupling coefficient and offset as a plain number.")
     return x
 
 

@@ -243,7 +243,9 @@ class KinematicModel(_Export):
             q = np.atleast_2d(np.asarray(q, float))
             if q.shape[1] != len(self.joints):
                 raise ModelError(f"Chain joint array has shape {q.shape}, expected "
-                                 f"(N, {len(self.joints)}).", where=f"model {self.name}")
+                                 f"(N, {len(self.joints)}).", where=f"model {self.name}",
+                                 fix="give one column per chain joint, coupled ones included "
+                                     "(model.chain_joint_names), or pass chain=False.")
         else:
             q = self.chain_q(q)
         full = self._full(params)

@@ -106,5 +106,7 @@ def build_pdf(path, key: dict, grades: list[dict], summary: list[str], date: str
         pdf = typst.compile(src.encode(), ignore_system_fonts=True)
     except typst.TypstError as e:
         raise CalibkitError(f"typst could not compile the course grades: {e.message}.",
-                            where=str(path.with_suffix(".typ"))) from None
+                            where=str(path.with_suffix(".typ")),
+                            fix="a trainee or scenario name with typst markup can cause this: "
+                                "rename it, or compile the .typ beside the PDF to see where.") from None
     return atomic_write_bytes(path, pdf)
