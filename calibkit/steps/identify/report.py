@@ -30,7 +30,7 @@ def collect_section(cell, result) -> Markup:
 @register_section("04_identify")
 def identify_section(cell, result) -> Markup:
     s, d = result.summary, result.data
-    if "level" not in s:  # a result written by something else than identify_step.write
+    if "level" not in s:  # a result written by something else than steps.identify.step.write
         return generic_section(cell, result)
     out = [f"Chosen level: *{escape(s['level'])}* ({fmt(s['n_params'])} parameters estimated, "
            f"condition number {fmt(s['condition_number'], digits=1)}), chosen by cross-validation "
