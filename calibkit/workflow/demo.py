@@ -129,6 +129,9 @@ def execute_notebook(path: str | os.PathLike, out_path: str | os.PathLike | None
         return WatchedClient(nb, timeout=timeout, kernel_name="python3",
                              resources={"metadata": {"path": str(run_dir)}},
                              allow_errors=False, record_timing=True,
+                             # every cell has replied by then: a graceful shutdown only
+                             # interrupts an idle kernel ("KeyboardInterrupt caught in kernel")
+                             shutdown_kernel="immediate",
                              **({"config": config} if config is not None else {}))
 
     def _write():
