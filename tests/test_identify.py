@@ -516,3 +516,22 @@ def test_known_evaluation_points_on_tiago(public_datasets):
     assert known == pytest.approx(res.evaluate(other, points=p3[None])["rms_mm"])
     with pytest.raises(calibkit.core.errors.DataError):
         res.evaluate(other, points=np.zeros((2, 3)))
+
+def test_level_choice_skips_an_ill_conditioned_level():
+    """A level whose condition number is above the checklist's limit is not chosen, even with
+    the lowest CV error (its parameters would move with the noise); the reason names κ."""
+    from calibkit.core.identification.choice import CONDITION_MAX, choose_level
+
+    base = np.random.default_rng(1).uniform(1, 2, 40)
+    cv = {"frames": {"rms_mm": 2.0, "pose_err_mm": base * 1.5},
+          "offsets": {"rms_mm": 1.5, "pose_err_mm": base * 1.2},
+          "full": {"rms_mm": 1.4, "pose_err_mm": base}}
+    kappa = {"frames": 5.0, "offsets": 40.0, "full": 100.3}
+    c = choose_level(["frames", "offsets", "full"], cv, condition=kappa,
+                     condition_max=CONDITION_MAX)
+    assert c["chosen"] == "offsets"
+    assert "ill-conditioned: condition number 100.3 > 100" in c["excluded"]["full"]
+    # within the limit it competes as before
+    kappa["full"] = 99.0
+    assert choose_level(["frames", "offsets", "full"], cv, condition=kappa,
+                        condition_max=CONDITION_MAX)["chosen"] == "full"

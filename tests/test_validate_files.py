@@ -140,12 +140,11 @@ def test_ipa_iso_cubes_through_notebook_08_on_a_real_ur10_cell(public_datasets, 
         files[role] = str(tmp_path / f"C_{role}.csv")
     execute_notebook(_with_files("03_collect.ipynb", tmp_path, files), tmp_path / "03.out.ipynb",
                      env=env, cwd=NOTEBOOKS_DIR)
-    nb = nbformat.read(NOTEBOOKS_DIR / "04_identify.ipynb", 4)  # level full, as test_real_cell
-    c = next(c for c in nb.cells if c.cell_type == "code" and "level = None" in c.source)
-    c.source = c.source.replace("level = None", 'level = "full"', 1)
-    nbformat.write(nb, tmp_path / "04_identify.ipynb")
-    execute_notebook(tmp_path / "04_identify.ipynb", tmp_path / "04.out.ipynb", env=env,
+    # the CV's choice: a level whose condition number the checklist refuses is not chosen
+    execute_notebook(NOTEBOOKS_DIR / "04_identify.ipynb", tmp_path / "04.out.ipynb", env=env,
                      cwd=NOTEBOOKS_DIR)
+    ident = cell.read_result("04_identify").summary
+    assert ident["condition_number"] <= 100.0, ident
     nb = _with_files("08_validate.ipynb", tmp_path,
                      {"pose_test": [str(d / "measurements_iso_cubes_D.csv")]})
     execute_notebook(nb, tmp_path / "08.out.ipynb", env=env, cwd=NOTEBOOKS_DIR)

@@ -24,7 +24,7 @@ DEFAULT_TRACKER_RANGE_M = 3.0
 #: Smallest angle between two TCP touches the guide accepts, deg.
 MIN_TOUCH_ANGLE_DEG = 45.0
 #: Largest condition number of the scaled identification Jacobian taken as well conditioned.
-CONDITION_MAX = 100.0
+from calibkit.core.identification.choice import CONDITION_MAX  # noqa: E402  (one value for both)
 
 
 #: Manual items a headless run ticks on a real cell only when the operator confirms them

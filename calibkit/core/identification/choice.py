@@ -33,6 +33,11 @@ EXTRAPOLATION_WARN = 0.10
 RANGE_TOLERANCE = 0.05
 
 
+#: Largest condition number of the scaled identification Jacobian a level may have to be
+#: chosen (and ticked in the Identify checklist): above it, noise turns into parameters.
+CONDITION_MAX = 100.0
+
+
 def validity_region(q: np.ndarray, joint_names) -> dict:
     """Per-joint training range ``{joint: [min, max]}`` (rad or m) of the poses ``q`` (N, n)."""
     q = np.atleast_2d(np.asarray(q, float))
@@ -76,7 +81,8 @@ def condition_warning(cond: float) -> str | None:
 
 
 def choose_level(levels, cv: dict, holdout: dict | None = None, train: dict | None = None,
-                 reference: str = "frames") -> dict:
+                 reference: str = "frames", condition: dict | None = None,
+                 condition_max: float | None = None) -> dict:
     """Choose a level: never worse than ``reference`` (frames only), one-SE rule over CV.
 
     Parameters
@@ -92,6 +98,10 @@ def choose_level(levels, cv: dict, holdout: dict | None = None, train: dict | No
         Training RMS, mm: the fall-back score without CV (then the simplest level within 5 %).
     reference : str
         The nominal level every level is compared with.
+    condition : dict level -> float, optional
+        Condition number of each level's scaled identification Jacobian; with
+        ``condition_max``, a level above it is not chosen (its fit turns noise into parameters,
+        and the Identify checklist would refuse it anyway).
 
     Returns
     -------
@@ -108,7 +118,12 @@ def choose_level(levels, cv: dict, holdout: dict | None = None, train: dict | No
     for lv in levels:
         if ref is None or lv == ref:
             continue
-        if ref in holdout and lv in holdout and holdout[lv] > holdout[ref]:
+        kappa = (condition or {}).get(lv)
+        if condition_max is not None and kappa is not None and np.isfinite(kappa) \
+                and kappa > condition_max:
+            excluded[lv] = (f"ill-conditioned: condition number {kappa:.1f} > {condition_max:g} "
+                            "(noise would move its parameters)")
+        elif ref in holdout and lv in holdout and holdout[lv] > holdout[ref]:
             excluded[lv] = (f"worse than {ref}-only on the hold-out poses "
                             f"({holdout[lv]:.3f} vs {holdout[ref]:.3f} mm RMS)")
         elif not holdout and have_cv and cv[lv]["rms_mm"] > cv[ref]["rms_mm"]:

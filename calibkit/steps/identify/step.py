@@ -19,7 +19,7 @@ from calibkit.cell_config import accuracy_goal_mm
 from calibkit import seal
 from calibkit.collected import collected_sets
 from calibkit.core.identification import LEVELS, cross_validate, identify_and_evaluate, not_selected
-from calibkit.core.identification.choice import choose_level, describe_choice
+from calibkit.core.identification.choice import CONDITION_MAX, choose_level, describe_choice
 from calibkit.core.identification.compliance import gravity_model
 from calibkit.core.identification.priors import resolve_priors
 
@@ -89,7 +89,8 @@ def run(cell, levels=LEVELS, level: str | None = None, payload_kg: float | None 
                      "solve_ms": res.solve_seconds * 1e3})
     table = pd.DataFrame(rows).set_index("level")
     choice = choose_level(list(levels), cv, holdout=table["validation_rms_mm"].to_dict()
-                          if val is not None else None, train=table["train_rms_mm"].to_dict())
+                          if val is not None else None, train=table["train_rms_mm"].to_dict(),
+                          condition=table["condition"].to_dict(), condition_max=CONDITION_MAX)
     choice["forced"] = level
     table["chosen"] = [lv == (level or choice["chosen"]) for lv in table.index]
     table["not_chosen_because"] = [choice["excluded"].get(lv, "") for lv in table.index]
