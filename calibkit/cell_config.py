@@ -145,7 +145,7 @@ def instrument(cell, step: str | None = None) -> dict:
 def instrument_sigma_m(cell, range_m: float, step: str | None = None) -> float:
     """The instrument's stated σ per axis at ``range_m`` from its head, m: MPE / (2√3), with
     MPE = ``mpe_um`` + ``mpe_um_per_m`` · range (the error model of
-    :mod:`calibkit.sim.tracker`); CellError naming the blank key of a real cell."""
+    the virtual tracker uses the same model); CellError naming the blank key of a real cell."""
     inst = instrument(cell, step)
     mpe = (float(inst["mpe_um"]) + float(inst["mpe_um_per_m"]) * float(range_m)) * 1e-6
     return mpe / (2.0 * np.sqrt(3.0))

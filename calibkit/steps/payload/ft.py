@@ -118,7 +118,7 @@ def identify_payload_ft(model, wrenches, q=None, sensor2flange=None, params=None
     model : KinematicModel
         Nominal or calibrated; the sensor is mounted on its tool frame (the flange).
     wrenches : pandas.DataFrame or (N, 6) array_like
-        The table of :func:`calibkit.sim.dynamics.measure_static_wrenches` (joint columns and
+        The static F/T table (docs/formats/06_payload.md: joint columns and
         ``fx fy fz tx ty tz``), or an array of ``[fx, fy, fz, tx, ty, tz]`` (N, N·m) with ``q``.
     q : (N, n) array_like, optional
         Joint readings, with an array ``wrenches``.

@@ -41,7 +41,7 @@ NOTES = [
 
 def instrument_sigma(cell, plan: CubePlan, instrument2base) -> float:
     """The tracker's stated σ per axis at the cube centre, m: MPE / (2√3) with the cell's
-    ``instruments.tracker`` MPE (the error model of :mod:`calibkit.sim.tracker`)."""
+    ``instruments.tracker`` MPE (:func:`calibkit.cell_config.instrument_sigma_m`)."""
     from calibkit.cell_config import instrument_sigma_m
 
     r = float(np.linalg.norm(plan.cube.centre - np.asarray(instrument2base, float)[:3, 3]))

@@ -47,7 +47,7 @@ class TrackerSetup:
         The SMR nest's axis (the centre of its acceptance cone) in the tool frame.
     mpe_const, mpe_per_m : float
         Published MPE = mpe_const + mpe_per_m · range (m, m/m); read as twice the RMS of the
-        3-D error, so σ per axis = MPE / (2 √3) (the model of :mod:`calibkit.sim.tracker`).
+        3-D error, so σ per axis = MPE / (2 √3) (as :func:`calibkit.cell_config.instrument_sigma_m`).
     range_limits : (2,) tuple
         Measurable range, m.
     acceptance_half_angle : float
